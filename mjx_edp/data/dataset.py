@@ -7,9 +7,17 @@ terminal. Everything is float32 so a batch can go straight into the networks.
 
 from __future__ import annotations
 
+import logging
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
+
+from mjx_edp.data.errors import DatasetError
+from mjx_edp.data.validate import ACTION_TOLERANCE
+
+log = logging.getLogger(__name__)
 
 
 @struct.dataclass
@@ -30,3 +38,36 @@ def sample_batch(data: Transitions, key: jax.Array, batch_size: int) -> Transiti
     """Uniformly sample `batch_size` rows (with replacement) — pure, jit/scan friendly."""
     idx = jax.random.randint(key, (batch_size,), 0, data.obs.shape[0])
     return jax.tree.map(lambda x: jnp.take(x, idx, axis=0), data)
+
+
+def prepare_for_training(data: Transitions, clip: float = 0.999) -> Transitions:
+    """Clip actions to [-clip, clip] (SPEC §1.1: so that the box clip never sees exactly ±1).
+
+    Runs on numpy after the readers' checks; actions beyond the readers' tolerance of [-1, 1]
+    are an error here too, never clipped quietly. The number of clipped entries is logged.
+    """
+    action = np.asarray(data.action, dtype=np.float32)
+    worst = float(np.abs(action).max(initial=0.0))
+    if worst > 1.0 + ACTION_TOLERANCE:
+        raise DatasetError(
+            None,
+            "action",
+            f"reaches {worst:.4g}, outside [-1, 1]",
+            "read the dataset with its checks",
+        )
+    n_clipped = int((np.abs(action) > clip).sum())
+    log.info(
+        "prepare_for_training: clipped %d of %d action entries to ±%g", n_clipped, action.size, clip
+    )
+    return data.replace(action=np.clip(action, -clip, clip))
+
+
+def to_device(data: Transitions, device: jax.Device | None = None) -> Transitions:
+    """Copy a numpy `Transitions` to the device once, as float32 jnp arrays (lesson 4)."""
+    return jax.tree.map(lambda x: jax.device_put(jnp.asarray(x, jnp.float32), device), data)
+
+
+def observation_stats(data: Transitions, eps: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Dataset mean and std (+ eps) of observations, for state normalization (TD3+BC's eps)."""
+    obs = np.asarray(data.obs, dtype=np.float64)
+    return obs.mean(0).astype(np.float32), (obs.std(0) + eps).astype(np.float32)
