@@ -172,12 +172,17 @@ class AntMaze(MjxEnv):
         data = self.pipeline_init(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32))
         return self._state(data, goal, rng)
 
-    def step(self, state: State, action: jax.Array) -> State:
-        data = self.pipeline_step(state.data, action)
-        goal = state.info["goal"]
-        dist = jnp.linalg.norm(data.qpos[:2] - goal)
+    def reward_and_done(self, xy: jax.Array, goal: jax.Array):
+        """Sparse reward 1 within `reward_radius` of the goal; in evaluation mode that also ends
+        the episode (a termination — time limits are truncations)."""
+        dist = jnp.linalg.norm(xy - goal)
         reward = (dist <= self.config.reward_radius).astype(jnp.float32)
         done = reward if self.config.terminate_at_goal else jnp.zeros_like(reward)
+        return reward, done, dist
+
+    def step(self, state: State, action: jax.Array) -> State:
+        data = self.pipeline_step(state.data, action)
+        reward, done, dist = self.reward_and_done(data.qpos[:2], state.info["goal"])
         return state.replace(
             data=data,
             obs=self._get_obs(data),
