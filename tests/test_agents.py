@@ -208,9 +208,9 @@ def test_full_chain_fallback_backpropagates():
         cfg = cfg.replace(sampling=SamplingConfig(nfe=3, order=3, clip_denoised=False))
         state = edp.init(jax.random.key(0), 1, 1, cfg)
         g = jax.grad(
-            lambda p: edp._policy_loss(p, state, data, jax.random.key(1), state.critic, None)[1][
-                "train/pi_loss"
-            ]
+            lambda p, state=state: edp._policy_loss(
+                p, state, data, jax.random.key(1), state.critic, None
+            )[1]["train/pi_loss"]
         )(state.policy)
         norm = float(optax_global_norm(g))
         assert np.isfinite(norm) and norm > 0, (approx, norm)

@@ -38,6 +38,9 @@ def init(key: jax.Array, obs_dim: int, act_dim: int, config: EDPConfig | None = 
 update = edp.update
 
 
-def act(state, obs, key, sampling_config: SamplingConfig = SamplingConfig(method="ddpm")):
+DDPM_SAMPLING = SamplingConfig(method="ddpm")
+
+
+def act(state, obs, key, sampling_config: SamplingConfig = DDPM_SAMPLING):
     """Diffusion-QL samples with its own K-step DDPM chain (EAS optional, as for EDP)."""
     return edp.act(state, obs, key, sampling_config)

@@ -32,6 +32,8 @@ from mjx_edp.diffusion.networks import MLP, Critic, NoiseNet
 from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.diffusion.schedules import make_schedule
 
+DEFAULT_SAMPLING = SamplingConfig()  # DPM-Solver, 15 NFE, order 3, no EAS
+
 
 @struct.dataclass
 class EDPState:
@@ -94,7 +96,7 @@ def act(
     state: EDPState,
     obs: jax.Array,
     key: jax.Array,
-    sampling_config: SamplingConfig = SamplingConfig(),
+    sampling_config: SamplingConfig = DEFAULT_SAMPLING,
 ) -> jax.Array:
     """Actions for a batch of observations; with `num_candidates` > 1, energy-based selection
     (Alg. 2) among that many samples per observation, p ∝ exp(min(Q1, Q2) / T)."""
