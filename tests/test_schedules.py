@@ -125,3 +125,19 @@ def test_networks_shapes_and_ensemble_independence():
         )
     ln = networks.NoiseNet(act_dim=6, layer_norm=True)
     assert "LayerNorm_0" in ln.init(jax.random.key(0), obs, act, jnp.zeros(7))["params"]["MLP_0"]
+
+
+def test_noise_net_first_layer_is_dense_on_concat():
+    obs = jax.random.normal(jax.random.key(0), (5, 17))
+    act = jax.random.normal(jax.random.key(1), (5, 6))
+    net = networks.NoiseNet(act_dim=6, hidden=(32, 32))
+    p = net.init(jax.random.key(2), obs, act, jnp.zeros(5))
+    out = net.apply(p, obs, act, jnp.float32(7.0))
+    np.testing.assert_allclose(
+        out, net.apply(p, obs, act, jnp.full((5,), 7.0)), rtol=1e-5, atol=1e-6
+    )
+    pp = p["params"]
+    temb = networks.TimeEmbedding().apply({"params": pp["TimeEmbedding_0"]}, jnp.full((5,), 7.0))
+    h = jnp.concatenate([obs, act, temb], -1) @ pp["kernel_in"] + pp["bias_in"]
+    ref = networks.MLP((32,), 6).apply({"params": pp["MLP_0"]}, networks.mish(h))
+    np.testing.assert_allclose(out, ref, rtol=1e-5, atol=1e-6)

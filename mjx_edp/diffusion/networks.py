@@ -65,7 +65,14 @@ class TimeEmbedding(nn.Module):
 
 
 class NoiseNet(nn.Module):
-    """eps_theta(a_k, k; s). `k` is the (float) step index, broadcast over the batch."""
+    """eps_theta(a_k, k; s) = MLP(concat(s, a_k, temb(k))). `k` is the (float) step index: a
+    scalar (one k for the batch, as in every sampler step) or one per row.
+
+    The first layer is Dense(concat(...)) written as s W_s + a_k W_a + temb W_t + b with one
+    (d_s + d_a + 16, 256) kernel. Why: identical maths and parameters, but no concatenated copy,
+    s W_s is the same in every sampler step (XLA merges the repeats), and a scalar k's embedding
+    term is a single bias row instead of a (B, 16) matmul.
+    """
 
     act_dim: int
     hidden: Sequence[int] = HIDDEN
@@ -74,9 +81,21 @@ class NoiseNet(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array, a_k: jax.Array, k: jax.Array) -> jax.Array:
-        k = jnp.broadcast_to(jnp.asarray(k, jnp.float32), a_k.shape[:-1])
-        x = jnp.concatenate([obs, a_k, TimeEmbedding(self.time_dim)(k)], axis=-1)
-        return MLP(self.hidden, self.act_dim, self.layer_norm)(x)
+        k = jnp.asarray(k, jnp.float32)
+        temb = TimeEmbedding(self.time_dim)(k[None] if k.ndim == 0 else k)
+        d_s, d_a = obs.shape[-1], a_k.shape[-1]
+        dense = nn.Dense(self.hidden[0])  # its kernel is (d_s + d_a + time_dim, hidden[0])
+        kernel = self.param(
+            "kernel_in", dense.kernel_init, (d_s + d_a + self.time_dim, self.hidden[0])
+        )
+        bias = self.param("bias_in", dense.bias_init, (self.hidden[0],))
+        t_term = temb @ kernel[d_s + d_a :] + bias
+        if k.ndim == 0:
+            t_term = t_term[0]
+        h = obs @ kernel[:d_s] + a_k @ kernel[d_s : d_s + d_a] + t_term
+        if self.layer_norm:
+            h = nn.LayerNorm()(h)
+        return MLP(self.hidden[1:], self.act_dim, self.layer_norm)(mish(h))
 
 
 class Actor(nn.Module):
