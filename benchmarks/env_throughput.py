@@ -21,11 +21,15 @@ import time
 
 ENV_SPECS = {
     "hopper": ("hopper", {}),
+    "hopper_c": ("hopper", {"backend": "c"}),
     "hopper_fast": ("hopper", {"preset": "fast"}),
     "walker2d": ("walker2d", {}),
     "halfcheetah": ("halfcheetah", {}),
     "ant_maze_bare": ("ant_maze", {"maze": "large", "with_walls": False}),
     "ant_maze_large": ("ant_maze", {"maze": "large"}),
+    "walker2d_c": ("walker2d", {"backend": "c"}),
+    "halfcheetah_c": ("halfcheetah", {"backend": "c"}),
+    "ant_maze_large_c": ("ant_maze", {"maze": "large", "backend": "c"}),
     "ant_maze_large_noculling": (
         "ant_maze",
         {"maze": "large", "max_geom_pairs": None, "max_contact_points": None},
@@ -37,7 +41,11 @@ def parse_args(argv=None):
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--envs", default="hopper,walker2d,halfcheetah,ant_maze_bare,ant_maze_large")
+    p.add_argument(
+        "--envs",
+        default="hopper,hopper_c,walker2d,halfcheetah,ant_maze_bare,ant_maze_large,ant_maze_large_c",
+        help=f"comma-separated, from {sorted(ENV_SPECS)}",
+    )
     p.add_argument("--batch-sizes", default="16,32,64,128")
     p.add_argument("--steps", type=int, default=20, help="env steps per timed chunk")
     p.add_argument("--seconds", type=float, default=3.0, help="minimum timed seconds per point")
@@ -55,7 +63,6 @@ def main(argv=None):
             + f" --xla_force_host_platform_device_count={args.host_devices}"
         )
     import jax
-    import jax.numpy as jnp
     import mujoco
     import numpy as np
     from jax.sharding import Mesh, NamedSharding, PartitionSpec

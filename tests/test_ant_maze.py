@@ -65,6 +65,11 @@ def test_push_crosses_where_there_is_no_wall():
     assert pushed[0] < -2.5, "control: the same push without walls should pass x=-2"
 
 
+def test_walls_hold_with_c_backend():
+    stand, pushed = _wall_push("large", backend="c")
+    assert stand[2] > 0.3 and -2.0 < pushed[0] < -1.0
+
+
 @pytest.mark.slow
 def test_walls_hold_without_culling():
     stand, pushed = _wall_push("large", max_geom_pairs=None, max_contact_points=None)

@@ -2,7 +2,8 @@
 
 Tolerances measured on CPU (mujoco 4.0.1 / mujoco-mjx 3.17, float32 MJX vs float64 C), with our
 default solver cap (Newton, 4 iterations, 8 line-search steps): hopper qpos within 1.8e-6 and
-walker2d within 2.1e-5 over 50 random-action steps; we assert 1e-4. halfcheetah is chaotic
+walker2d within 2.1e-5 over 50 random-action steps; we assert 1e-4. `backend="c"` (MuJoCo C
+through a host callback, state rounded to float32 between steps): 6.4e-7 / 2.8e-6. halfcheetah is chaotic
 (contacts) after ~25 steps, so it is judged on one step and on mean episode return.
 """
 
@@ -26,9 +27,10 @@ def _gym(name):
     return gym.make(name).unwrapped
 
 
+@pytest.mark.parametrize("backend", ["mjx", "c"])
 @pytest.mark.parametrize("name,gym_name", [("hopper", "Hopper-v4"), ("walker2d", "Walker2d-v4")])
-def test_locomotion_matches_mujoco_c(name, gym_name):
-    env = envs.make(name)
+def test_locomotion_matches_mujoco_c(name, gym_name, backend):
+    env = envs.make(name, backend=backend)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     genv = _gym(gym_name)
     rng = np.random.default_rng(0)
@@ -52,7 +54,7 @@ def test_locomotion_matches_mujoco_c(name, gym_name):
                 reward,
             )
             assert bool(s.done) == terminated, f"{name} ep {episode} step {t}: termination differs"
-    print(f"{name}: worst qpos error over {STEPS} steps x 3 episodes = {worst:.2e}")
+    print(f"{name} [{backend}]: worst qpos error over {STEPS} steps x 3 episodes = {worst:.2e}")
 
 
 def test_halfcheetah_one_step_and_mean_return():

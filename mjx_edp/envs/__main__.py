@@ -55,7 +55,9 @@ def main(argv=None) -> int:
             alive = alive * (1.0 - jnp.maximum(s.done, s.truncation))
             return (s, alive), (reward, s.data.qpos[:2])
 
-        (_, _), (rewards, xy) = jax.lax.scan(body, (s, jnp.ones(())), jax.random.split(k_act, horizon))
+        (_, _), (rewards, xy) = jax.lax.scan(
+            body, (s, jnp.ones(())), jax.random.split(k_act, horizon)
+        )
         return rewards.sum(), xy, s.info.get("goal", jnp.zeros(2))
 
     run = jax.jit(jax.vmap(episode))
@@ -75,7 +77,13 @@ def main(argv=None) -> int:
         "steps": horizon,
         "mean_return": float(returns.mean()),
         "std_return": float(returns.std()),
-        "normalized_score": float(np.mean(scores.normalized_score(family, np.minimum(returns, 1.0) if family == "antmaze" else returns))),
+        "normalized_score": float(
+            np.mean(
+                scores.normalized_score(
+                    family, np.minimum(returns, 1.0) if family == "antmaze" else returns
+                )
+            )
+        ),
         "env_steps_per_s": args.episodes * horizon / run_s,
         "compile_s": compile_s,
         "device": jax.devices()[0].device_kind,
@@ -85,8 +93,13 @@ def main(argv=None) -> int:
 
         os.makedirs(args.out, exist_ok=True)
         path = os.path.join(args.out, f"ant_maze_{args.maze}_random.png")
-        plotting.plot_trajectories(env.unwrapped.maze, np.asarray(xy), np.asarray(goals), path,
-                                   title=f"antmaze-{args.maze}: {args.episodes} random-action rollouts")
+        plotting.plot_trajectories(
+            env.unwrapped.maze,
+            np.asarray(xy),
+            np.asarray(goals),
+            path,
+            title=f"antmaze-{args.maze}: {args.episodes} random-action rollouts",
+        )
         result["plot"] = path
     print(json.dumps(result))
     return 0

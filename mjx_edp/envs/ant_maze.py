@@ -37,6 +37,7 @@ START_MODES = ("fixed", "multi")
 @dataclasses.dataclass(frozen=True)
 class AntMazeConfig:
     maze: str = "umaze"
+    backend: str = "mjx"  # "mjx" (JAX physics, any device) or "c" (MuJoCo C callback, CPU)
     goal_mode: str = "eval"
     start_mode: str = "fixed"
     goal_noise: float = 1.5

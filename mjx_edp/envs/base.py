@@ -18,6 +18,10 @@ import mujoco
 from flax import struct
 from mujoco import mjx
 
+# "mjx": MJX's JAX physics (any device). "c": MuJoCo C through a host callback (CPU only; see
+# physics_c.py) — the same dynamics, ~5x faster on CPU.
+BACKENDS = ("mjx", "c")
+
 
 @struct.dataclass
 class State:
@@ -39,6 +43,14 @@ class MjxEnv:
         self._mj_model = mj_model
         self._mjx_model = mjx.put_model(mj_model)
         self._n_frames = int(n_frames)
+        self._backend = getattr(config, "backend", "mjx")
+        if self._backend not in BACKENDS:
+            raise ValueError(f"unknown backend {self._backend!r}; valid: {list(BACKENDS)}")
+        self._c_physics = None
+        if self._backend == "c":
+            from mjx_edp.envs.physics_c import CPhysics
+
+            self._c_physics = CPhysics(mj_model, self._n_frames)
         self._episode_length = int(episode_length)
         self.config = config
         data = mjx.make_data(mj_model)
@@ -79,7 +91,7 @@ class MjxEnv:
 
     @property
     def backend(self) -> str:
-        return "mjx"
+        return self._backend
 
     @property
     def unwrapped(self) -> MjxEnv:
@@ -89,10 +101,14 @@ class MjxEnv:
     def pipeline_init(self, qpos: jax.Array, qvel: jax.Array) -> mjx.Data:
         """mjx.Data at (qpos, qvel), with derived quantities (positions, contacts) computed."""
         data = self._data_template.replace(qpos=qpos, qvel=qvel, ctrl=jnp.zeros(self.action_size))
+        if self._c_physics is not None:
+            return data  # C physics reads only the state fields
         return mjx.forward(self._mjx_model, data)
 
     def pipeline_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
         """`n_frames` physics steps with the control held, as gym's `do_simulation` does."""
+        if self._c_physics is not None:
+            return self._c_physics.step(data, action)
         data = data.replace(ctrl=action)
 
         def body(_, d):

@@ -34,6 +34,7 @@ class LocomotionConfig:
     vmapped batch otherwise runs to its slowest member's iteration count.
     """
 
+    backend: str = "mjx"  # "mjx" (JAX physics, any device) or "c" (MuJoCo C callback, CPU)
     integrator: str | None = None
     timestep: float | None = None
     solver_iterations: int | None = 4

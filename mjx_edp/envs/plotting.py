@@ -7,8 +7,14 @@ import numpy as np
 from mjx_edp.envs import mazes
 
 
-def plot_trajectories(maze: mazes.Maze, xy: np.ndarray, goals: np.ndarray | None, path: str, title: str = "",
-                      success: np.ndarray | None = None) -> str:
+def plot_trajectories(
+    maze: mazes.Maze,
+    xy: np.ndarray,
+    goals: np.ndarray | None,
+    path: str,
+    title: str = "",
+    success: np.ndarray | None = None,
+) -> str:
     """xy: (episodes, T, 2) torso positions; goals: (episodes, 2). Writes a PNG to `path`."""
     import matplotlib
 
@@ -31,7 +37,9 @@ def plot_trajectories(maze: mazes.Maze, xy: np.ndarray, goals: np.ndarray | None
     goal = mazes.cell_to_xy(maze.goal_cell)
     ax.plot(*goal, "*", color="tab:red", ms=14, label="goal cell (G)")
     if goals is not None and len(goals):
-        ax.scatter(goals[:, 0], goals[:, 1], marker="x", color="tab:red", s=12, label="episode goals")
+        ax.scatter(
+            goals[:, 0], goals[:, 1], marker="x", color="tab:red", s=12, label="episode goals"
+        )
     ax.set_xlim(-6, 4 * n_cols - 6)
     ax.set_ylim(-6, 4 * n_rows - 6)
     ax.set_aspect("equal")
