@@ -1,0 +1,1 @@
+name: diffusion_ql

@@ -1,0 +1,1 @@
+name: td3bc

@@ -1,0 +1,4 @@
+# @package _global_
+env:
+  name: halfcheetah
+dataset: halfcheetah-medium

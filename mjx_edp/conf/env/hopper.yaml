@@ -1,0 +1,4 @@
+# @package _global_
+env:
+  name: hopper
+dataset: hopper-medium

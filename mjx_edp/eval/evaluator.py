@@ -1,0 +1,79 @@
+"""Batched policy evaluation as one compiled program (SPEC §1.5-1.6; the Brax evaluator's shape).
+
+`make_evaluator(env, act_fn, sampling, episodes)` returns a pure `evaluate(agent_state, key)`:
+all `episodes` start from fresh random resets and roll out together for the env's full episode
+length in one fixed-length `lax.scan`; an episode that terminated, timed out or blew up is
+masked (its reward no longer counts, its state is frozen, the policy sees zeros). The caller
+`vmap`s it over seeds or over stacked checkpoints. Actions come from `act_fn(state, obs, key,
+sampling)`: for EDP that is the DPM-Solver (15 NFE) with energy-based selection among
+`sampling.num_candidates` samples (Alg. 2).
+
+NaN guard: a step whose observation or reward is not finite (a simulator blow-up) ends that
+episode; its reward is dropped and it is counted in `blown_up`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+
+from mjx_edp.diffusion.samplers import SamplingConfig
+
+
+def _select(mask: jax.Array, new, old):
+    """Per-episode select over a batched pytree: `new` where `mask`, else `old`."""
+
+    def pick(n, o):
+        m = mask.reshape(mask.shape + (1,) * (n.ndim - mask.ndim))
+        return jnp.where(m, n, o)
+
+    return jax.tree.map(pick, new, old)
+
+
+def make_evaluator(
+    env,
+    act_fn: Callable,
+    sampling: SamplingConfig | None,
+    episodes: int,
+    record_xy: bool = False,
+) -> Callable:
+    """`evaluate(agent_state, key) -> dict` of per-episode arrays (see module doc)."""
+    horizon = int(env.episode_length)
+    reset = jax.vmap(env.reset)
+    step = jax.vmap(env.step)
+
+    def evaluate(agent_state, key: jax.Array) -> dict[str, jax.Array]:
+        k_reset, k_act = jax.random.split(key)
+        state = reset(jax.random.split(k_reset, episodes))
+        zeros = jnp.zeros((episodes,), jnp.float32)
+        carry0 = (state, zeros, jnp.ones((episodes,), bool), zeros, jnp.zeros((episodes,), bool))
+
+        def body(carry, k):
+            s, ret, alive, length, blown = carry
+            obs = jnp.where(alive[:, None], s.obs, 0.0)
+            a = act_fn(agent_state, obs, k, sampling)
+            a = jnp.where(alive[:, None], jnp.clip(a, -1.0, 1.0), 0.0)
+            ns = step(s, a)
+            finite = jnp.isfinite(ns.obs).all(-1) & jnp.isfinite(ns.reward)
+            ret = ret + jnp.where(alive & finite, ns.reward, 0.0)
+            length = length + alive
+            blown = blown | (alive & ~finite)
+            ended = (ns.done > 0) | (ns.truncation > 0) | ~finite
+            s = _select(alive & finite, ns, s)
+            out = s.data.qpos[:, :2] if record_xy else None
+            return (s, ret, alive & ~ended, length, blown), out
+
+        (s, ret, alive, length, blown), xy = jax.lax.scan(
+            body, carry0, jax.random.split(k_act, horizon)
+        )
+        result = {"returns": ret, "lengths": length, "blown_up": blown}
+        if "goal" in state.info:
+            result["goal"] = state.info["goal"]
+            result["success"] = ret > 0
+        if record_xy:
+            result["xy"] = jnp.swapaxes(xy, 0, 1)  # (episodes, T, 2)
+        return result
+
+    return evaluate

@@ -1,0 +1,161 @@
+"""Checkpoints: orbax's `CheckpointManager` under `RUN_DIR/checkpoints/<step>/`, each holding the
+full `TrainState` (every network's params, optimiser states, step, RNG keys, normalizer stats) and a
+JSON item with the resolved config, the env's shapes and the evaluation history (so OMS and RAT
+continue across a resume). STYLE lesson 8; `load_policy(path)` is the one way to get a policy
+back. Orbax writes each step to a temporary directory and renames it when complete, so a run
+killed mid-save leaves the previous checkpoint intact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import orbax.checkpoint as ocp
+
+from mjx_edp.agents.registry import Agent
+from mjx_edp.diffusion.samplers import SamplingConfig
+from mjx_edp.train.config import RunConfig
+from mjx_edp.train.program import TrainState, make_train
+from mjx_edp.train.setup import build_agent, eval_sampling
+
+CONFIG_FILE = "config.json"
+
+
+class CheckpointError(Exception):
+    """Missing or unreadable checkpoint; the CLIs print it as one line and exit non-zero."""
+
+
+def checkpoint_dir(run_dir: str | os.PathLike) -> Path:
+    return Path(run_dir).resolve() / "checkpoints"
+
+
+class Checkpointer:
+    def __init__(self, run_dir: str | os.PathLike, keep: int | None = None, read_only=False):
+        self.directory = checkpoint_dir(run_dir)
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=keep,
+            create=not read_only,
+            read_only=read_only,
+            enable_async_checkpointing=False,
+        )
+        self._mngr = ocp.CheckpointManager(self.directory, options=options)
+
+    def steps(self) -> list[int]:
+        return sorted(self._mngr.all_steps())
+
+    def latest_step(self) -> int | None:
+        return self._mngr.latest_step()
+
+    def save(self, step: int, state: TrainState, meta: dict[str, Any]) -> None:
+        args = ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta))
+        self._mngr.save(step, args=args, force=True)
+        self._mngr.wait_until_finished()
+
+    def read_meta(self, step: int) -> dict[str, Any]:
+        try:
+            out = self._mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))
+        except Exception as e:  # orbax raises many types for a damaged directory
+            raise CheckpointError(
+                f"{self.directory / str(step)}: cannot read metadata ({e})"
+            ) from None
+        return out["meta"]
+
+    def restore(self, step: int, target: TrainState) -> tuple[TrainState, dict[str, Any]]:
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
+        args = ocp.args.Composite(
+            state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()
+        )
+        try:
+            out = self._mngr.restore(step, args=args)
+        except Exception as e:
+            raise CheckpointError(
+                f"{self.directory / str(step)}: checkpoint is damaged or does not fit this "
+                f"config ({type(e).__name__}: {str(e).splitlines()[0][:300]})"
+            ) from None
+        return out["state"], out["meta"]
+
+    def close(self) -> None:
+        self._mngr.close()
+
+
+def abstract_state(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int) -> TrainState:
+    init, _ = make_train(cfg, agent, obs_dim, act_dim)
+    return jax.eval_shape(
+        init,
+        jax.random.PRNGKey(0),
+        jnp.zeros((obs_dim,), jnp.float32),
+        jnp.ones((obs_dim,), jnp.float32),
+    )
+
+
+@dataclasses.dataclass
+class Policy:
+    """A trained policy: `act(obs, key, seed=0)` for one seed's agent, or the stacked states."""
+
+    config: RunConfig
+    agent: Agent
+    state: TrainState  # agent states stacked over seeds
+    step: int
+    sampling: SamplingConfig | None
+    obs_dim: int
+    act_dim: int
+    meta: dict[str, Any]
+    path: Path
+
+    def seed_state(self, seed: int = 0):
+        return jax.tree.map(lambda x: x[seed], self.state.agent)
+
+    def act(self, obs: jax.Array, key: jax.Array, seed: int = 0) -> jax.Array:
+        return self.agent.act(self.seed_state(seed), obs, key, self.sampling)
+
+
+def resolve_checkpoint(path: str | os.PathLike) -> tuple[Path, int | None]:
+    """A run directory (-> its latest checkpoint) or `RUN/checkpoints/<step>` -> (run dir, step)."""
+    p = Path(path).resolve()
+    if not p.exists():
+        raise CheckpointError(f"{path}: no such run directory or checkpoint")
+    if p.parent.name == "checkpoints" and p.name.isdigit():
+        return p.parent.parent, int(p.name)
+    if p.name == "checkpoints":
+        return p.parent, None
+    return p, None
+
+
+def read_run_config(run_dir: Path) -> RunConfig:
+    f = Path(run_dir) / CONFIG_FILE
+    if not f.is_file():
+        raise CheckpointError(f"{run_dir}: not a run directory (no {CONFIG_FILE})")
+    try:
+        return RunConfig.from_dict(json.loads(f.read_text())["config"])
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{f}: unreadable run config ({e})") from None
+
+
+def load_policy(path: str | os.PathLike, step: int | None = None) -> Policy:
+    """The policy of a run directory (its latest checkpoint, or `step`) or of one checkpoint dir."""
+    run_dir, ckpt_step = resolve_checkpoint(path)
+    step = step if step is not None else ckpt_step
+    cfg = read_run_config(run_dir)
+    if not checkpoint_dir(run_dir).is_dir():
+        raise CheckpointError(f"{run_dir}: has no checkpoints/")
+    ckpt = Checkpointer(run_dir, read_only=True)
+    steps = ckpt.steps()
+    if not steps:
+        raise CheckpointError(f"{run_dir}: has no complete checkpoint")
+    step = steps[-1] if step is None else step
+    if step not in steps:
+        raise CheckpointError(f"{run_dir}: no checkpoint at step {step}; have {steps}")
+    meta = ckpt.read_meta(step)
+    obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
+    agent = build_agent(cfg)
+    state, meta = ckpt.restore(step, abstract_state(cfg, agent, obs_dim, act_dim))
+    ckpt.close()
+    return Policy(
+        cfg, agent, state, step, eval_sampling(cfg, agent), obs_dim, act_dim, meta, run_dir
+    )

@@ -1,0 +1,256 @@
+"""The run configuration: typed, frozen dataclasses are the source of truth (STYLE lesson 5).
+
+Hydra's YAML files (`mjx_edp/conf/`) only select a config group (`env=`, `algo=`) and override
+fields; `RunConfig.from_dict` turns the composed tree into these dataclasses and `validate`
+rejects bad values with one `ConfigError` naming the key, the value and the valid choices.
+
+Defaults that depend on other keys are resolved here, once (`resolve`):
+- `dataset`: `antmaze-umaze` for ant_maze, `<env>-medium` for the runners;
+- `algo.name: auto`: `edp_iql` for ant_maze, `edp_td3` for locomotion (the paper's choices);
+- `sampling.method: auto`: the agent's own evaluation sampler (DPM-Solver for EDP, DDPM for
+  Diffusion-QL), with EAS over `sampling.num_candidates` (50, Alg. 2);
+- `eval.backend: auto`: MuJoCo C physics (`c`) on CPU, MJX on accelerators.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any
+
+import jax
+
+from mjx_edp.agents.registry import AGENT_NAMES
+from mjx_edp.data import registry as data_registry
+from mjx_edp.envs.registry import ENV_NAMES
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; the CLI prints it as one line and exits non-zero."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSection:
+    name: str = "hopper"
+    episode_length: int | None = None  # None -> the task's (1000; ant-maze umaze 700)
+
+
+@dataclasses.dataclass(frozen=True)
+class AlgoSection:
+    name: str = "auto"
+    hidden: tuple[int, ...] | None = None  # None -> the preset's 3 x 256
+    batch_size: int | None = None  # None -> the preset's 256
+    overrides: dict[str, Any] = dataclasses.field(default_factory=dict)  # any agent-config field
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainSection:
+    steps: int = 10_000
+    chunk: int = 1000  # updates fused in one compiled `lax.scan` between host visits
+    checkpoint_every: int | None = None  # None -> eval.every
+    keep_checkpoints: int | None = None  # None keeps all (the eval CLI evaluates them)
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalSection:
+    every: int = 5000  # in updates; evaluations also at the last step
+    episodes: int = 100
+    backend: str = "auto"  # "auto" | "mjx" | "c"
+    at_start: bool = False  # also evaluate the untrained policy at step 0
+
+
+@dataclasses.dataclass(frozen=True)
+class SamplingSection:
+    method: str = "auto"  # "auto" | "dpm_solver" | "ddpm"
+    nfe: int = 15
+    order: int = 3
+    num_candidates: int = 50  # EAS N; 1 switches EAS off
+    eas_temperature: float = 1.0
+    policy_scale: float = 1.0
+    init_noise_scale: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    env: EnvSection = EnvSection()
+    algo: AlgoSection = AlgoSection()
+    train: TrainSection = TrainSection()
+    eval: EvalSection = EvalSection()
+    sampling: SamplingSection = SamplingSection()
+    dataset: str | None = None  # D4RL-style name; None -> the env's default
+    dataset_path: str | None = None  # D4RL HDF5 file or Minari dataset directory
+    seed: int = 0
+    num_seeds: int = 1
+    run_dir: str | None = None  # None -> a new directory under `runs_root`
+    runs_root: str = "runs"
+    name: str | None = None  # run_dir = runs_root/name when run_dir is not given
+    progress: bool = True
+
+    # ---------------------------------------------------------------- conversion
+
+    @classmethod
+    def from_dict(cls, tree: dict[str, Any]) -> RunConfig:
+        """Build from a plain nested dict (Hydra's composed config), rejecting unknown keys."""
+        return _build(cls, tree, "")
+
+    def to_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    @property
+    def family(self) -> str:
+        return "antmaze" if self.env.name == "ant_maze" else "locomotion"
+
+    def resolve(self) -> RunConfig:
+        """Fill the defaults that depend on other keys and validate; idempotent."""
+        self.validate_basic()
+        dataset = self.dataset
+        if dataset is None:
+            dataset = "antmaze-umaze" if self.env.name == "ant_maze" else f"{self.env.name}-medium"
+        algo = self.algo
+        if algo.name == "auto":
+            name = "edp_iql" if self.env.name == "ant_maze" else "edp_td3"
+            algo = dataclasses.replace(algo, name=name)
+        if algo.hidden is not None:
+            algo = dataclasses.replace(algo, hidden=tuple(int(h) for h in algo.hidden))
+        ev = self.eval
+        if ev.backend == "auto":
+            ev = dataclasses.replace(ev, backend="c" if jax.default_backend() == "cpu" else "mjx")
+        out = dataclasses.replace(self, dataset=dataset, algo=algo, eval=ev)
+        out.validate_resolved()
+        return out
+
+    # ---------------------------------------------------------------- validation
+
+    def validate_basic(self) -> None:
+        _choice("env.name", self.env.name, ENV_NAMES)
+        _choice("algo.name", self.algo.name, ("auto",) + AGENT_NAMES)
+        _choice("eval.backend", self.eval.backend, ("auto", "mjx", "c"))
+        _choice("sampling.method", self.sampling.method, ("auto", "dpm_solver", "ddpm"))
+        for key, value in (
+            ("train.steps", self.train.steps),
+            ("train.chunk", self.train.chunk),
+            ("eval.every", self.eval.every),
+            ("eval.episodes", self.eval.episodes),
+            ("num_seeds", self.num_seeds),
+            ("sampling.nfe", self.sampling.nfe),
+            ("sampling.num_candidates", self.sampling.num_candidates),
+        ):
+            _positive(key, value)
+        for key, value in (
+            ("env.episode_length", self.env.episode_length),
+            ("algo.batch_size", self.algo.batch_size),
+            ("train.checkpoint_every", self.train.checkpoint_every),
+            ("train.keep_checkpoints", self.train.keep_checkpoints),
+        ):
+            if value is not None:
+                _positive(key, value)
+        _choice("sampling.order", self.sampling.order, (1, 2, 3))
+        if not 0.0 <= self.sampling.init_noise_scale <= 1.0:
+            raise ConfigError(
+                f"sampling.init_noise_scale={self.sampling.init_noise_scale}: must be in [0, 1]"
+            )
+        if self.sampling.policy_scale <= 0:
+            raise ConfigError(f"sampling.policy_scale={self.sampling.policy_scale}: must be > 0")
+        if self.algo.hidden is not None and (
+            len(self.algo.hidden) == 0 or any(int(h) <= 0 for h in self.algo.hidden)
+        ):
+            raise ConfigError(f"algo.hidden={list(self.algo.hidden)}: positive layer widths")
+        if self.eval.backend == "c" and jax.default_backend() != "cpu":
+            raise ConfigError("eval.backend=c runs MuJoCo C on the host: use it on CPU only")
+
+    def validate_resolved(self) -> None:
+        every = self.train.checkpoint_every or self.eval.every
+        for key, value in (("eval.every", self.eval.every), ("train.checkpoint_every", every)):
+            if value % self.train.chunk:
+                raise ConfigError(
+                    f"{key}={value} must be a multiple of train.chunk={self.train.chunk} "
+                    "(evaluations and checkpoints happen between compiled chunks)"
+                )
+        if self.train.steps % self.train.chunk:
+            raise ConfigError(
+                f"train.steps={self.train.steps} must be a multiple of train.chunk={self.train.chunk}"
+            )
+        spec = data_registry.dataset_spec(self.dataset)
+        if spec is None and self.dataset_path is None:
+            raise ConfigError(
+                f"unknown dataset {self.dataset!r}; valid: {', '.join(data_registry.DATASETS)}"
+                " (or give dataset_path=FILE)"
+            )
+        if spec is not None and spec.env != self.env.name:
+            raise ConfigError(
+                f"dataset {spec.name!r} is for env '{spec.env}', not env={self.env.name}"
+            )
+
+    @property
+    def maze(self) -> str | None:
+        spec = data_registry.dataset_spec(self.dataset or "")
+        if self.env.name != "ant_maze":
+            return None
+        return spec.maze if spec and spec.maze else "umaze"
+
+    def identity(self) -> dict[str, Any]:
+        """What must match for a run directory to be resumed by this config: everything but the
+        length of the run and where and how it is shown."""
+        d = self.to_dict()
+        d["train"].pop("steps")
+        for key in ("run_dir", "runs_root", "name", "progress"):
+            d.pop(key)
+        return d
+
+
+def _choice(key: str, value: Any, valid) -> None:
+    if value not in valid:
+        raise ConfigError(f"{key}={value!r} is not valid; choose from {list(valid)}")
+
+
+def _positive(key: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise ConfigError(f"{key}={value!r}: must be a positive integer")
+
+
+def _build(cls, tree: dict[str, Any] | None, prefix: str):
+    tree = dict(tree or {})
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(tree) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"unknown key(s) {[prefix + k for k in unknown]}; valid: {[prefix + k for k in fields]}"
+        )
+    kw = {}
+    for name, value in tree.items():
+        default = fields[name].default
+        if dataclasses.is_dataclass(default):
+            if value is not None and not isinstance(value, dict):
+                raise ConfigError(f"{prefix}{name} must be a group of keys, got {value!r}")
+            kw[name] = _build(type(default), value, f"{prefix}{name}.")
+        elif name == "hidden" and value is not None:
+            kw[name] = tuple(value) if isinstance(value, (list, tuple)) else (value,)
+        elif name == "overrides":
+            kw[name] = dict(value or {})
+        else:
+            _check_type(f"{prefix}{name}", value, fields[name].type)
+            kw[name] = value
+    return cls(**kw)
+
+
+_TYPES = {"int": int, "float": (int, float), "str": str, "bool": bool}
+
+
+def _check_type(key: str, value: Any, annotation: str) -> None:
+    """The scalar annotations used above ("int", "float | None", ...), checked at the boundary."""
+    names = [a.strip() for a in str(annotation).split("|")]
+    if value is None:
+        if "None" not in names:
+            raise ConfigError(f"{key}=null: a value is required")
+        return
+    wanted = tuple(t for n in names if n in _TYPES for t in np_flat(_TYPES[n]))
+    if not wanted:
+        return
+    if isinstance(value, bool) and bool not in wanted:
+        raise ConfigError(f"{key}={value!r}: expected {' or '.join(names)}")
+    if not isinstance(value, wanted):
+        raise ConfigError(f"{key}={value!r}: expected {' or '.join(names)}")
+
+
+def np_flat(t):
+    return t if isinstance(t, tuple) else (t,)

@@ -1,0 +1,194 @@
+"""The training run: Python steps compiled chunks, logs, evaluates and checkpoints; nothing else.
+
+    run_dir = train(RunConfig(...))
+
+Order of one iteration: one compiled chunk of `train.chunk` updates for every seed (vmap) ->
+train metrics -> (every `eval.every`) one compiled evaluation of all seeds x episodes -> (every
+`train.checkpoint_every`) a checkpoint. A chunk with a non-finite loss stops the run
+(`TrainingDiverged`) before anything of it is saved: the last good checkpoint stays the latest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_edp.data import dataset as ds
+from mjx_edp.eval import metrics as em
+from mjx_edp.eval.evaluator import make_evaluator
+from mjx_edp.train import rundir, runinfo
+from mjx_edp.train.checkpoint import Checkpointer
+from mjx_edp.train.config import RunConfig
+from mjx_edp.train.program import eval_key, make_train
+from mjx_edp.train.setup import build_agent, build_env, eval_sampling, load_dataset, obs_stats
+from mjx_edp.train.sinks import MetricSink
+
+log = logging.getLogger(__name__)
+
+
+class TrainingDiverged(RuntimeError):
+    """A non-finite loss; the run stops, keeping its last good checkpoint."""
+
+
+def _timed_compile(fn, *args):
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    return compiled, time.perf_counter() - t0
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=str))
+    tmp.replace(path)
+
+
+def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> Path:
+    """Run (or resume) training for a config; returns the run directory. `on_chunk(step)` is
+    called after every chunk's metrics are written (tests use it to interrupt a run)."""
+    cfg = cfg.resolve()
+    run_dir, resuming = rundir.choose(cfg)
+    agent = build_agent(cfg)
+    env = build_env(cfg)
+    obs_dim, act_dim = int(env.observation_size), int(env.action_size)
+    transitions = load_dataset(cfg, obs_dim, act_dim)  # errors before the directory is touched
+    mean, std = obs_stats(transitions)
+    sampling = eval_sampling(cfg, agent)
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _write_json(run_dir / rundir.CONFIG_FILE, {"config": cfg.to_dict()})
+    info_path = run_dir / "run_info.json"
+    info = json.loads(info_path.read_text()) if resuming and info_path.exists() else {}
+    info.update(git=runinfo.git_revision(), versions=runinfo.versions(), device=runinfo.device())
+    sessions = info.setdefault("sessions", [])
+
+    init, train_chunk = make_train(cfg, agent, obs_dim, act_dim)
+    data = ds.to_device(transitions)
+    ts = jax.jit(init)(jax.random.PRNGKey(cfg.seed), jnp.asarray(mean), jnp.asarray(std))
+    ckpt = Checkpointer(run_dir, keep=cfg.train.keep_checkpoints)
+    history: list[list[float]] = []  # per evaluation: per-seed mean score
+    history_steps: list[int] = []
+    resume_step = None
+    if resuming and ckpt.latest_step() is not None:
+        resume_step = ckpt.latest_step()
+        ts, meta = ckpt.restore(resume_step, ts)
+        history, history_steps = meta["eval_history"], meta["eval_steps"]
+        log.info("resuming %s from step %d", run_dir, resume_step)
+    sink = MetricSink(run_dir, resume_step=resume_step if resuming else None)
+
+    evaluate = jax.vmap(make_evaluator(env, agent.act, sampling, cfg.eval.episodes), in_axes=(0, 0))
+    chunk_fn, t_chunk = _timed_compile(train_chunk, ts, data)
+    eval_fn, t_eval = _timed_compile(evaluate, ts.agent, eval_key(cfg, 0))
+    session = {
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "from_step": int(ts.step),
+        "compile_s": {"train_chunk": round(t_chunk, 3), "evaluate": round(t_eval, 3)},
+        "eval_sampling": dataclasses.asdict(sampling) if sampling else None,
+        "eval_backend": cfg.eval.backend,
+    }
+    sessions.append(session)
+    _write_json(info_path, info)
+    log.info("compiled in %.1f s (chunk %.1f s, eval %.1f s)", t_chunk + t_eval, t_chunk, t_eval)
+
+    def run_eval(step: int) -> dict:
+        t = time.perf_counter()
+        result = jax.device_get(eval_fn(ts.agent, eval_key(cfg, step)))
+        dt = time.perf_counter() - t
+        s = em.summarize(cfg.env.name, result)
+        history.append([float(x) for x in s.pop("per_seed")])
+        history_steps.append(step)
+        h = np.asarray(history)
+        env_steps = float(np.sum(result["lengths"]))
+        out = {f"eval/{k}": v for k, v in s.items()}
+        out["eval/oms"] = float(em.oms(h).mean())
+        out["eval/rat"] = float(em.rat(h).mean())
+        out["eval/oms_seed_std"] = float(em.oms(h).std())
+        out["eval/rat_seed_std"] = float(em.rat(h).std())
+        out["eval/seconds"] = dt
+        out["eval/env_steps_per_s"] = env_steps / max(dt, 1e-9)
+        runinfo.plot_curve(
+            run_dir / "learning_curve.png",
+            history_steps,
+            history,
+            f"{cfg.dataset} {cfg.algo.name} ({cfg.num_seeds} seeds x {cfg.eval.episodes} ep.)",
+        )
+        return out
+
+    def save(step: int) -> None:
+        meta = {
+            "step": step,
+            "config": cfg.to_dict(),
+            "obs_dim": obs_dim,
+            "act_dim": act_dim,
+            "eval_history": history,
+            "eval_steps": history_steps,
+        }
+        ckpt.save(step, ts, meta)
+
+    ckpt_every = cfg.train.checkpoint_every or cfg.eval.every
+    t0 = time.perf_counter()
+    step = int(ts.step)
+    bar = _progress(cfg, step)
+    last_score = None
+    try:
+        if step == 0 and cfg.eval.at_start and not history_steps:
+            m = run_eval(0)
+            sink.write(0, m)
+        while step < cfg.train.steps:
+            t = time.perf_counter()
+            new_ts, metrics = chunk_fn(ts, data)
+            metrics = jax.device_get(metrics)
+            dt = time.perf_counter() - t
+            if not bool(metrics.pop("finite")):
+                bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
+                raise TrainingDiverged(
+                    f"non-finite loss ({', '.join(bad)}) in the updates {step + 1}-"
+                    f"{step + cfg.train.chunk}; stopped. Last good checkpoint: step "
+                    f"{ckpt.latest_step()} in {ckpt.directory}"
+                )
+            ts = new_ts
+            step = int(ts.step)
+            row = {_ns("train", k): float(np.mean(v)) for k, v in metrics.items()}
+            row["train/iterations_per_s"] = cfg.train.chunk / dt
+            if step % cfg.eval.every == 0 or step == cfg.train.steps:
+                row.update(run_eval(step))
+                last_score = row["eval/normalized_score"]
+            sink.write(step, row)
+            if step % ckpt_every == 0 or step == cfg.train.steps:
+                save(step)
+            if bar is not None:
+                bar.update(cfg.train.chunk)
+                post = {"it/s": f"{row['train/iterations_per_s']:.0f}"}
+                if last_score is not None:
+                    post["score"] = f"{last_score:.1f}"
+                bar.set_postfix(post)
+            if on_chunk is not None:
+                on_chunk(step)
+    finally:
+        if bar is not None:
+            bar.close()
+        sink.close()
+        session["to_step"] = step
+        session["run_s"] = round(time.perf_counter() - t0, 3)
+        _write_json(info_path, info)
+        ckpt.close()
+    return run_dir
+
+
+def _ns(space: str, key: str) -> str:
+    return key if key.startswith(space + "/") else f"{space}/{key}"
+
+
+def _progress(cfg: RunConfig, step: int):
+    if not cfg.progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=cfg.train.steps, initial=step, unit="it", desc=cfg.dataset, smoothing=0.3)

@@ -1,0 +1,67 @@
+"""Where a run lives, and the rule that keeps runs from overwriting each other.
+
+- `run_dir=PATH` (or `name=NAME`, meaning `runs_root/NAME`) names the run. If PATH holds no run
+  yet, a new run starts there. If it holds a run with the same configuration (everything except
+  `train.steps`, so a finished run can also be extended), the run **resumes** from its latest
+  checkpoint: re-running a killed command continues it. If it holds a different run, or files that
+  are not a run, the command stops with an error and touches nothing.
+- Neither given: a new directory `runs_root/<dataset>-<algo>-seed<seed>-<UTC time>` (suffixed
+  `-1`, `-2`, ... if taken) — a fresh run every time, never an old one.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from mjx_edp.train.config import ConfigError, RunConfig
+
+CONFIG_FILE = "config.json"
+
+
+def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    keys = sorted(set(a) | set(b))
+    out = []
+    for k in keys:
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.append(f"{prefix}{k}: {va!r} -> {vb!r}")
+    return out
+
+
+def choose(cfg: RunConfig) -> tuple[Path, bool]:
+    """(run directory, resuming?) for a resolved config, following the module's rule."""
+    explicit = cfg.run_dir or (str(Path(cfg.runs_root) / cfg.name) if cfg.name else None)
+    if explicit is None:
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        base = Path(cfg.runs_root) / f"{cfg.dataset}-{cfg.algo.name}-seed{cfg.seed}-{stamp}"
+        path, k = base, 0
+        while path.exists():
+            k += 1
+            path = base.with_name(f"{base.name}-{k}")
+        return path, False
+    path = Path(explicit)
+    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return path, False
+    if not path.is_dir():
+        raise ConfigError(f"run_dir={explicit}: exists and is not a directory")
+    f = path / CONFIG_FILE
+    if not f.is_file():
+        raise ConfigError(
+            f"run_dir={explicit}: holds files but no {CONFIG_FILE}, so it is not a run; "
+            "choose another run_dir"
+        )
+    try:
+        old = RunConfig.from_dict(json.loads(f.read_text())["config"])
+    except (json.JSONDecodeError, KeyError, ValueError, TypeError) as e:
+        raise ConfigError(f"{f}: unreadable ({e}); choose another run_dir") from None
+    diff = _diff(old.identity(), cfg.identity())
+    if diff:
+        raise ConfigError(
+            f"run_dir={explicit} holds a different run ({'; '.join(diff[:5])}); to resume it "
+            "repeat its command, or choose another run_dir/name for a new run"
+        )
+    return path, True

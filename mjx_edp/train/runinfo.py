@@ -1,0 +1,87 @@
+"""What every run records about where it ran (STYLE lesson 10): git revision, package versions,
+device, and compile time apart from run time; plus the learning-curve plot."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+PACKAGES = (
+    "jax",
+    "jaxlib",
+    "mujoco",
+    "mujoco-mjx",
+    "flax",
+    "optax",
+    "orbax-checkpoint",
+    "hydra-core",
+    "numpy",
+    "gymnasium",
+)
+
+
+def git_revision() -> dict:
+    root = Path(__file__).resolve().parents[2]
+    try:
+        rev = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--", "mjx_edp"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return {"revision": None, "dirty": None}
+    return {"revision": rev or None, "dirty": bool(dirty)}
+
+
+def versions() -> dict:
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for p in PACKAGES:
+        try:
+            out[p] = importlib.metadata.version(p)
+        except importlib.metadata.PackageNotFoundError:
+            out[p] = None
+    return out
+
+
+def device() -> dict:
+    devs = jax.devices()
+    return {
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in devs],
+        "device_kind": devs[0].device_kind,
+        "count": len(devs),
+    }
+
+
+def plot_curve(path: Path, steps, scores, title: str, ylabel="normalized score") -> None:
+    """scores: (evaluations, seeds). Mean over seeds with a ±std band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scores = np.asarray(scores, np.float64).reshape(len(steps), -1)
+    mean, std = scores.mean(1), scores.std(1)
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.plot(steps, mean, "o-", ms=3)
+    if scores.shape[1] > 1:
+        ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
+    ax.set_xlabel("gradient steps")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)

@@ -1,0 +1,89 @@
+"""From a resolved `RunConfig` to the objects a run needs: the agent, the evaluation env, the
+evaluation sampler, and the on-device dataset (checked against the env)."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+
+from mjx_edp.agents.registry import Agent, make_agent
+from mjx_edp.data import dataset as ds
+from mjx_edp.data import registry as data_registry
+from mjx_edp.data.errors import DatasetError
+from mjx_edp.diffusion.samplers import SamplingConfig
+from mjx_edp.envs.registry import make as make_env
+from mjx_edp.train.config import ConfigError, RunConfig
+
+log = logging.getLogger(__name__)
+
+
+def build_agent(cfg: RunConfig) -> Agent:
+    overrides = dict(cfg.algo.overrides)
+    if cfg.algo.hidden is not None:
+        overrides["hidden"] = tuple(cfg.algo.hidden)
+    if cfg.algo.batch_size is not None:
+        overrides["batch_size"] = cfg.algo.batch_size
+    if "hidden" in overrides:
+        overrides["hidden"] = tuple(int(h) for h in overrides["hidden"])
+    try:
+        return make_agent(cfg.algo.name, family=cfg.family, **overrides)
+    except TypeError as e:  # an override that is no field of the agent's config
+        raise ConfigError(f"algo.overrides {sorted(overrides)} for {cfg.algo.name}: {e}") from None
+    except ValueError as e:
+        raise ConfigError(f"algo {cfg.algo.name}: {e}") from None
+
+
+def eval_sampling(cfg: RunConfig, agent: Agent) -> SamplingConfig | None:
+    """The agent's evaluation sampler with the run's `sampling.*` options applied."""
+    if agent.eval_sampling is None:  # TD3+BC: a deterministic actor
+        return None
+    s = cfg.sampling
+    method = agent.eval_sampling.method if s.method == "auto" else s.method
+    return dataclasses.replace(
+        agent.eval_sampling,
+        method=method,
+        nfe=s.nfe,
+        order=s.order,
+        num_candidates=s.num_candidates,
+        eas_temperature=s.eas_temperature,
+        policy_scale=s.policy_scale,
+        init_noise_scale=s.init_noise_scale,
+    )
+
+
+def build_env(cfg: RunConfig, backend: str | None = None):
+    kw = {"backend": backend or cfg.eval.backend}
+    if cfg.env.episode_length is not None:
+        kw["episode_length"] = cfg.env.episode_length
+    if cfg.env.name == "ant_maze":
+        kw["maze"] = cfg.maze
+    try:
+        return make_env(cfg.env.name, **kw)
+    except ValueError as e:
+        raise ConfigError(f"env {cfg.env.name}: {e}") from None
+
+
+def load_dataset(cfg: RunConfig, obs_dim: int, act_dim: int):
+    """Numpy transitions of `dataset_path` (or the named dataset), checked against the env."""
+    source = cfg.dataset_path or cfg.dataset
+    transitions = data_registry.load_transitions(source, generate=cfg.dataset_path is None)
+    got = (int(transitions.obs.shape[-1]), int(transitions.action.shape[-1]))
+    if got != (obs_dim, act_dim):
+        raise DatasetError(
+            source,
+            None,
+            f"has observations/actions of width {got[0]}/{got[1]}, but env '{cfg.env.name}' "
+            f"has {obs_dim}/{act_dim}",
+            "use a dataset recorded in this env",
+        )
+    if transitions.obs.shape[0] == 0:
+        raise DatasetError(source, None, "has no transitions")
+    transitions = ds.prepare_for_training(transitions)
+    log.info("dataset %s: %d transitions", source, transitions.obs.shape[0])
+    return transitions
+
+
+def obs_stats(transitions) -> tuple[np.ndarray, np.ndarray]:
+    return ds.observation_stats(transitions)
