@@ -1,0 +1,383 @@
+"""Regenerating D4RL-style datasets in our MJX envs (SPEC §3.2, issue 4).
+
+    python -m mjx_edp.data generate hopper-random --transitions 10000
+    generate_dataset("hopper-random", path=..., transitions=10_000, seed=0)
+
+Recipes, by dataset quality:
+- `random`: uniform actions in [-1, 1].
+- `medium` / `expert`: the committed behaviour policy `policies/{env}-medium.npz` /
+  `{env}-expert.npz` (tanh-Gaussian MLP, actions sampled), trained by `train_behaviour`.
+- `medium-replay`: Brax's SAC keeps its replay buffer inside the compiled program, so the buffer
+  is *reconstructed*: every snapshot the training run saved up to the medium one
+  (`policies/{env}-replay.json`) collects a share of the data proportional to the environment
+  steps during which it was the acting policy (from its step to the next snapshot's). This is
+  the data distribution of the run until medium level, re-sampled, not the original samples.
+- `medium-expert`: `medium` then `expert` (each half of the size), concatenated.
+- ant-maze: the goal-reaching controller `policies/antmaze-controller.npz` driven by the BFS
+  waypoint planner, action noise 0.2, 1000-step episodes, goals per `goal_mode`, multi-start
+  except plain umaze, rewards/terminals relabelled against the evaluation goal (`antmaze.py`).
+
+Sizes default to D4RL's (`DEFAULT_SIZES`); `transitions=` makes smaller ones. Output: D4RL
+layout via `write_d4rl_hdf5` (atomic), with provenance under `metadata/`. On CPU the envs run
+MuJoCo C physics (`backend="c"`), on an accelerator MJX; the choice is recorded.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import logging
+import subprocess
+import time
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mjx_edp.data import registry
+from mjx_edp.data.errors import DatasetError
+
+log = logging.getLogger(__name__)
+
+GENERATOR_VERSION = "1"
+DEFAULT_SIZES = {
+    "random": 1_000_000,
+    "medium": 1_000_000,
+    "expert": 1_000_000,
+    "medium-expert": 2_000_000,
+    "antmaze": 1_000_000,
+}
+# SPEC §3.2: the replay buffers of D4RL's runs until medium level.
+MEDIUM_REPLAY_SIZES = {"hopper": 400_000, "walker2d": 300_000, "halfcheetah": 202_000}
+CONTROLLER_STEM = "antmaze-controller"
+TRAIN_STEPS = {"hopper": 3_000_000, "walker2d": 5_000_000, "halfcheetah": 5_000_000}
+
+
+def default_backend() -> str:
+    import jax
+
+    return "c" if jax.default_backend() == "cpu" else "mjx"
+
+
+def device_name() -> str:
+    import jax
+
+    d = jax.devices()[0]
+    return f"{d.platform}:{getattr(d, 'device_kind', d.platform)} x{jax.device_count()}"
+
+
+def train_behaviour_command(env: str) -> str:
+    return (
+        f"python -m mjx_edp.data.generate.train_behaviour {env} --steps {TRAIN_STEPS[env]} "
+        "--out mjx_edp/data/generate/policies"
+    )
+
+
+def train_controller_command() -> str:
+    return (
+        "python -m mjx_edp.data.generate.train_antmaze --steps 200000000 "
+        "--out mjx_edp/data/generate/policies"
+    )
+
+
+def quality_of(name: str) -> tuple[str, str]:
+    spec = registry.dataset_spec(name)
+    if spec is None:
+        raise DatasetError(None, None, f"unknown dataset name {name!r}")
+    if spec.env == "ant_maze":
+        return spec.env, spec.name.removeprefix("antmaze-")
+    return spec.env, spec.name.removeprefix(f"{spec.env}-")
+
+
+def default_size(name: str) -> int:
+    env, quality = quality_of(name)
+    if env == "ant_maze":
+        return DEFAULT_SIZES["antmaze"]
+    if quality == "medium-replay":
+        return MEDIUM_REPLAY_SIZES[env]
+    return DEFAULT_SIZES[quality]
+
+
+def chunk_steps_for(n: int, num_envs: int) -> int:
+    """Scan length per compiled chunk: short for small datasets (less overshoot), 1000 for big
+    ones. It changes only how often the progress bar moves, never the data."""
+    return int(min(1000, max(64, -(-n // (8 * num_envs)))))
+
+
+def name_seed(name: str, seed: int) -> int:
+    """Distinct streams per dataset for the same user seed."""
+    return (zlib.crc32(name.encode()) + 1_000_003 * int(seed)) % (2**31 - 1)
+
+
+def required_policies(name: str) -> list[tuple[Path, str]]:
+    """(policy file, command that trains it) for every file dataset `name` needs."""
+    from mjx_edp.data.generate import policy
+
+    env, quality = quality_of(name)
+    if env == "ant_maze":
+        return [(policy.policy_path(CONTROLLER_STEM), train_controller_command())]
+    cmd = train_behaviour_command(env)
+    if quality == "random":
+        return []
+    if quality == "medium-replay":
+        return [(policy.policy_dir() / f"{env}-replay.json", cmd)]
+    parts = ("medium", "expert") if quality == "medium-expert" else (quality,)
+    return [(policy.policy_path(f"{env}-{q}"), cmd) for q in parts]
+
+
+def check_policies(name: str) -> None:
+    for path, cmd in required_policies(name):
+        if not path.exists():
+            raise DatasetError(
+                path,
+                None,
+                f"dataset '{name}' needs the behaviour policy file {path.name}, which is missing",
+                f"train it (GPU recommended): `{cmd}`",
+            )
+
+
+# --------------------------------------------------------------------------- recipes
+
+
+def _env(env_name: str, backend: str, **overrides):
+    from mjx_edp import envs
+
+    return envs.make(env_name, backend=backend, **overrides)
+
+
+_COLLECTORS: dict[tuple, Any] = {}
+
+
+def _collector(env, kind: str, n: int, num_envs: int):
+    """One compiled collector per (env config, policy kind, batch, chunk), reused in-process:
+    medium, expert and every replay snapshot share it (only the params differ)."""
+    from mjx_edp.data.generate import antmaze, collector, policy
+
+    chunk = chunk_steps_for(n, num_envs)
+    key = (env.unwrapped.name, json.dumps(_env_config(env), sort_keys=True), kind, num_envs, chunk)
+    if key not in _COLLECTORS:
+        if kind == "uniform":
+            fn, observe = collector.uniform_policy(env.action_size), collector.default_observe
+        elif kind == "mlp":
+            fn, observe = policy.sample_action, collector.default_observe
+        else:  # "antmaze"
+            planner = antmaze.Planner.for_maze(env.unwrapped.config.maze)
+            fn = antmaze.make_collection_policy(planner, policy.sample_action)
+            observe = antmaze.observe_with_goal
+        _COLLECTORS[key] = collector.Collector(
+            env, fn, num_envs=num_envs, chunk_steps=chunk, observe=observe
+        )
+    return _COLLECTORS[key]
+
+
+def _env_config(env) -> dict[str, Any]:
+    return dataclasses.asdict(env.unwrapped.config)
+
+
+def _locomotion(name, env_name, quality, n, seed, num_envs, backend, progress, overrides):
+    from mjx_edp.data.generate import policy
+
+    env = _env(env_name, backend, **overrides)
+    provenance: dict[str, Any] = {"env_config": json.dumps(_env_config(env))}
+    if quality == "random":
+        col = _collector(env, "uniform", n, num_envs)
+        data = col.run(None, n, name_seed(name, seed), progress=progress, desc=name)
+        provenance["policy"] = "uniform"
+        return data, provenance
+    if quality in ("medium", "expert"):
+        params, prov = policy.load_policy(
+            policy.policy_path(f"{env_name}-{quality}"),
+            train_command=train_behaviour_command(env_name),
+        )
+        col = _collector(env, "mlp", n, num_envs)
+        data = col.run(params, n, name_seed(name, seed), progress=progress, desc=name)
+        provenance["policy"] = {
+            "file": f"{env_name}-{quality}.npz",
+            "sha256": prov["sha256"],
+            "provenance": json.dumps(prov),
+        }
+        return data, provenance
+    if quality == "medium-expert":
+        parts, prov = [], {}
+        for i, q in enumerate(("medium", "expert")):
+            size = n // 2 if i == 0 else n - n // 2
+            d, p = _locomotion(
+                f"{env_name}-{q}", env_name, q, size, seed, num_envs, backend, progress, overrides
+            )
+            parts.append(d)
+            prov[q] = p["policy"]
+        data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        provenance["policy"] = prov
+        provenance["note"] = "medium then expert, each generated as its own dataset with this seed"
+        return data, provenance
+    if quality == "medium-replay":
+        return _medium_replay(name, env, env_name, n, seed, num_envs, progress, provenance)
+    raise ValueError(quality)
+
+
+def replay_shares(steps: list[int], medium_step: int, n: int) -> list[int]:
+    """Rows per snapshot: proportional to the env steps each acted, up to the medium step."""
+    bounds = [*steps[1:], medium_step]
+    used = np.array([max(b - s, 0) for s, b in zip(steps, bounds, strict=True)], np.float64)
+    if used.sum() <= 0:
+        used = np.ones(len(steps))
+    raw = used / used.sum() * n
+    counts = np.floor(raw).astype(int)
+    for i in np.argsort(-(raw - counts))[: n - counts.sum()]:
+        counts[i] += 1
+    return counts.tolist()
+
+
+def _medium_replay(name, env, env_name, n, seed, num_envs, progress, provenance):
+    from mjx_edp.data.generate import policy
+
+    manifest_path = policy.policy_dir() / f"{env_name}-replay.json"
+    manifest = json.loads(manifest_path.read_text())
+    snaps = manifest["snapshots"]  # [{"file", "step"}], ordered by step, up to medium
+    counts = replay_shares([s["step"] for s in snaps], manifest["medium_step"], n)
+    col = _collector(env, "mlp", n, num_envs)
+    parts, used = [], []
+    for i, (snap, count) in enumerate(zip(snaps, counts, strict=True)):
+        if count == 0:
+            continue
+        params, prov = policy.load_policy(
+            policy.policy_dir() / snap["file"], train_command=train_behaviour_command(env_name)
+        )
+        seed_i = name_seed(f"{name}/{i}", seed)
+        parts.append(col.run(params, count, seed_i, progress=progress, desc=f"{name} [{i}]"))
+        used.append({"file": snap["file"], "step": snap["step"], "rows": count, **prov})
+    data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    # A part cut mid-episode would run into the next part's first episode: mark the cut as a
+    # timeout (the episode was cut, not terminated; its true next obs is stored).
+    stop = 0
+    for p in parts[:-1]:
+        stop += len(p["rewards"])
+        if not (data["terminals"][stop - 1] or data["timeouts"][stop - 1]):
+            data["timeouts"][stop - 1] = True
+    provenance["policy"] = {
+        "manifest": manifest_path.name,
+        "manifest_sha256": policy.sha256(manifest_path),
+        "snapshots": json.dumps(used),
+    }
+    provenance["note"] = (
+        "reconstructed replay buffer: each snapshot up to medium re-collects rows in proportion "
+        "to the env steps it acted during training; parts cut mid-episode end with a timeout"
+    )
+    return data, provenance
+
+
+def _antmaze(name, variant, n, seed, num_envs, backend, progress, overrides):
+    from mjx_edp.data.generate import antmaze, policy
+
+    maze = variant.split("-")[0]
+    kind = variant.split("-")[1] if "-" in variant else "eval"
+    goal_mode = {"eval": "eval", "play": "play", "diverse": "diverse"}[kind]
+    start_mode = "fixed" if variant == "umaze" else "multi"
+    env = _env(
+        "ant_maze",
+        backend,
+        maze=maze,
+        goal_mode=goal_mode,
+        start_mode=start_mode,
+        terminate_at_goal=False,
+        episode_length=1000,
+        **overrides,
+    )
+    params, prov = policy.load_policy(
+        policy.policy_path(CONTROLLER_STEM), train_command=train_controller_command()
+    )
+    col = _collector(env, "antmaze", n, num_envs)
+    data = col.run(params, n, name_seed(name, seed), progress=progress, desc=name)
+    goal = env.unwrapped.eval_goal_cell_xy
+    data["rewards"], data["terminals"] = antmaze.relabel(data["next_observations"], goal)
+    return data, {
+        "env_config": json.dumps(_env_config(env)),
+        "policy": {"file": f"{CONTROLLER_STEM}.npz", "sha256": prov["sha256"]},
+        "relabel_goal": np.asarray(goal, np.float64),
+        "note": "rewards/terminals relabelled: 1 where ||next_obs[:2] - relabel_goal|| <= 0.5 "
+        "(the evaluation goal cell's centre); episodes end only at timeouts",
+    }
+
+
+def _git_revision() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).parent,
+            timeout=5,
+        )
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def generate_arrays(
+    name: str,
+    *,
+    transitions: int | None = None,
+    seed: int = 0,
+    num_envs: int = 64,
+    backend: str | None = None,
+    progress: bool = True,
+    env_overrides: dict[str, Any] | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The arrays and metadata of dataset `name`, without writing anything."""
+    spec = registry.dataset_spec(name)
+    if spec is None:
+        raise DatasetError(None, None, f"unknown dataset name {name!r}")
+    check_policies(spec.name)
+    env_name, quality = quality_of(spec.name)
+    n = int(transitions or default_size(spec.name))
+    backend = backend or default_backend()
+    overrides = dict(env_overrides or {})
+    t0 = time.perf_counter()
+    if env_name == "ant_maze":
+        data, prov = _antmaze(spec.name, quality, n, seed, num_envs, backend, progress, overrides)
+    else:
+        data, prov = _locomotion(
+            spec.name, env_name, quality, n, seed, num_envs, backend, progress, overrides
+        )
+    meta = {
+        registry.META_ENV: spec.env,
+        registry.META_NAME: spec.name,
+        registry.META_MAZE: spec.maze,
+        "generator": {
+            "version": GENERATOR_VERSION,
+            "seed": int(seed),
+            "stream_seed": name_seed(spec.name, seed),
+            "transitions": n,
+            "num_envs": int(num_envs),
+            "backend": backend,
+            "device": device_name(),
+            "git_revision": _git_revision(),
+            "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
+            "seconds": round(time.perf_counter() - t0, 3),
+        },
+        "provenance": prov,
+    }
+    return data, meta
+
+
+def generate_dataset(name: str, path: str | Path | None = None, **options: Any) -> Path:
+    """Generate dataset `name` and write it to `path` (default `registry.cache_path(name)`)."""
+    from mjx_edp.data.d4rl import write_d4rl_hdf5
+
+    path = Path(path) if path is not None else registry.cache_path(name)
+    data, meta = generate_arrays(name, **options)
+    write_d4rl_hdf5(path, data, meta)
+    log.warning("wrote %s (%d transitions)", path, len(data["rewards"]))
+    return path
+
+
+__all__ = [
+    "DEFAULT_SIZES",
+    "check_policies",
+    "default_size",
+    "generate_arrays",
+    "generate_dataset",
+    "required_policies",
+]

@@ -1,0 +1,298 @@
+"""Dataset generation (mjx_edp.data.generate): episode rules, determinism, recipes end to end,
+the ant-maze planner and relabelling, policy files, and the missing-policy message.
+
+All physics here is MuJoCo C (`backend="c"`) at small sizes; collectors are built once per module.
+"""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mjx_edp.data.generate as gen  # noqa: I001
+from mjx_edp import envs
+from mjx_edp.data import registry
+from mjx_edp.data import scores as scores_mod
+from mjx_edp.data.errors import DatasetError
+from mjx_edp.data.generate import antmaze, collector, policy
+from mjx_edp.envs import mazes
+
+
+@pytest.fixture(scope="module")
+def cheetah():
+    """halfcheetah never terminates: every episode must end by a timeout at step 30."""
+    env = envs.make("halfcheetah", backend="c", episode_length=30)
+    col = collector.Collector(env, collector.uniform_policy(6), num_envs=8, chunk_steps=40)
+    return env, col
+
+
+@pytest.fixture(scope="module")
+def hopper():
+    env = envs.make("hopper", backend="c")
+    col = collector.Collector(env, collector.uniform_policy(3), num_envs=8, chunk_steps=64)
+    data = col.run(None, 1500, seed=3, progress=False)
+    return env, col, data
+
+
+def _episode_steps(data):
+    """1-based step index of every row within its episode."""
+    ends = data["terminals"] | data["timeouts"]
+    out = np.zeros(len(ends), np.int64)
+    t = 0
+    for i, e in enumerate(ends):
+        t += 1
+        out[i] = t
+        if e:
+            t = 0
+    return out
+
+
+def test_timeouts_exactly_at_episode_length(cheetah):
+    env, col = cheetah
+    data = col.run(None, 500, seed=0, progress=False)
+    assert len(data["rewards"]) == 500
+    steps = _episode_steps(data)
+    assert not data["terminals"].any()
+    assert data["timeouts"].sum() == 500 // 30
+    np.testing.assert_array_equal(np.flatnonzero(data["timeouts"]), np.flatnonzero(steps == 30))
+    assert steps.max() == 30
+
+
+def test_terminals_only_on_termination_and_next_obs(hopper):
+    env, _, data = hopper
+    ends = data["terminals"] | data["timeouts"]
+    assert data["terminals"].sum() > 20 and not data["timeouts"].any()  # random hopper falls
+    # Inside an episode the next observation is the next row's observation ...
+    inside = np.flatnonzero(~ends[:-1])
+    np.testing.assert_array_equal(
+        data["next_observations"][inside], data["observations"][inside + 1]
+    )
+    # ... and at an episode end it is not the next episode's first one.
+    end_rows = np.flatnonzero(ends[:-1])
+    gap = np.abs(data["next_observations"][end_rows] - data["observations"][end_rows + 1]).max(1)
+    assert np.all(gap > 1e-3)
+    # qpos before the step: consecutive rows of one episode chain through qpos.
+    assert np.all(np.abs(data["infos/qpos"][inside + 1] - data["infos/qpos"][inside]).max(1) > 0)
+
+
+def test_resimulating_from_recorded_state_reproduces_the_step(hopper):
+    env, _, data = hopper
+    ends = np.flatnonzero(data["terminals"] | data["timeouts"])
+    rows = np.concatenate([ends[:10], np.arange(0, 1400, 97)])
+
+    @jax.jit
+    def resim(qpos, qvel, action):
+        s = jax.vmap(lambda q, v: env.reset_to(q, v))(qpos, qvel)
+        n = jax.vmap(env.step)(s, action)
+        return s.obs, n.obs, n.reward, n.done
+
+    obs, nobs, rew, done = jax.device_get(
+        resim(data["infos/qpos"][rows], data["infos/qvel"][rows], data["actions"][rows])
+    )
+    np.testing.assert_allclose(obs, data["observations"][rows], atol=1e-5)
+    np.testing.assert_allclose(nobs, data["next_observations"][rows], atol=2e-3)
+    np.testing.assert_allclose(rew, data["rewards"][rows], atol=2e-2)
+    np.testing.assert_array_equal(done > 0, data["terminals"][rows])
+
+
+def test_deterministic_for_a_seed(cheetah):
+    _, col = cheetah
+    a = col.run(None, 300, seed=7, progress=False)
+    b = col.run(None, 300, seed=7, progress=False)
+    c = col.run(None, 300, seed=8, progress=False)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert not np.array_equal(a["actions"], c["actions"])
+
+
+def test_random_dataset_end_to_end(tmp_path, monkeypatch, caplog):
+    monkeypatch.setenv("MJX_EDP_DATA_DIR", str(tmp_path))
+    monkeypatch.setitem(gen.DEFAULT_SIZES, "random", 2000)  # the auto-generated size
+    with pytest.raises(DatasetError, match="not generated yet"):
+        registry.locate("hopper-random")
+    with caplog.at_level("WARNING"):
+        tr = registry.load_transitions("hopper-random")  # generates on first use
+    assert "generating it now" in caplog.text
+    assert registry.cache_path("hopper-random").exists()
+    assert tr.obs.shape == (2000, 11) and tr.action.shape == (2000, 3)
+    loaded = registry.load_flat("hopper-random")
+    meta = loaded.data.metadata
+    assert meta["dataset_name"] == "hopper-random" and meta["generator/backend"] == "c"
+    assert meta["provenance/policy"] == "uniform" and meta["generator/seed"] == 0
+    assert loaded.located.source == "generated"
+    # Regenerating with the same seed gives the same bytes of data.
+    again, _ = gen.generate_arrays("hopper-random", transitions=2000, progress=False)
+    np.testing.assert_array_equal(again["observations"], loaded.data.observations)
+    np.testing.assert_array_equal(again["actions"], loaded.data.actions)
+
+
+def test_cli_generate(tmp_path, monkeypatch):
+    from mjx_edp.data.__main__ import main
+
+    monkeypatch.setenv("MJX_EDP_DATA_DIR", str(tmp_path))
+    assert main(["generate", "halfcheetah-random", "--transitions", "1200", "--seed", "2"]) == 0
+    data = registry.load_flat("halfcheetah-random").data
+    assert data.size == 1200 and data.metadata["generator/seed"] == 2
+    assert not data.terminals.any() and data.timeouts.sum() == 1  # one 1000-step episode
+
+
+def test_missing_policy_message(tmp_path, monkeypatch, capsys):
+    from mjx_edp.data.__main__ import main
+
+    monkeypatch.setenv("MJX_EDP_POLICY_DIR", str(tmp_path))
+    monkeypatch.setenv("MJX_EDP_DATA_DIR", str(tmp_path / "data"))
+    with pytest.raises(DatasetError) as e:
+        gen.generate_dataset("walker2d-medium", transitions=100)
+    msg = str(e.value)
+    assert "walker2d-medium.npz" in msg and "missing" in msg
+    assert "python -m mjx_edp.data.generate.train_behaviour walker2d --steps" in msg
+    with pytest.raises(DatasetError, match="antmaze-controller.npz.*train_antmaze"):
+        gen.generate_dataset("antmaze-large-play", transitions=100)
+    with pytest.raises(DatasetError, match="hopper-replay.json"):
+        gen.generate_dataset("hopper-medium-replay", transitions=100)
+    assert main(["generate", "halfcheetah-expert", "--transitions", "10"]) == 1
+    err = capsys.readouterr().err
+    assert "halfcheetah-expert.npz" in err and "train_behaviour halfcheetah" in err
+
+
+def test_policy_file_roundtrip_and_brax_equivalence(tmp_path):
+    from brax.training.agents.sac import networks as sac_networks
+
+    nets = sac_networks.make_sac_networks(11, 3)
+    key = jax.random.PRNGKey(0)
+    brax_params = nets.policy_network.init(key)
+    from brax.training.acme import running_statistics
+
+    norm = running_statistics.init_state(jax.ShapeDtypeStruct((11,), jnp.float32))
+    ours = policy.from_brax(norm, brax_params, normalize_observations=False)
+    obs = jax.random.normal(key, (5, 11))
+    logits = nets.policy_network.apply(norm, brax_params, obs)
+    brax_mode = nets.parametric_action_distribution.mode(logits)
+    np.testing.assert_allclose(policy.mode_action(ours, obs), brax_mode, atol=1e-5)
+    path = policy.save_policy(tmp_path / "p.npz", ours, {"script": "test", "seed": 0})
+    params, prov = policy.load_policy(path)
+    assert prov["script"] == "test" and prov["sha256"] == policy.sha256(path)
+    a = policy.sample_action(params, obs, key)
+    assert a.shape == (5, 3) and np.all(np.abs(np.asarray(a)) <= 1)
+    assert json.loads(path.with_suffix(".json").read_text())["sha256"] == prov["sha256"]
+
+
+def test_replay_shares():
+    assert gen.replay_shares([0, 100, 300], 400, 40) == [10, 20, 10]
+    assert sum(gen.replay_shares([0, 7, 13], 50, 101)) == 101
+
+
+def _write_fake_policies(root, env_name, obs_dim, act_dim):
+    """Random-weight policies under the committed names (tests the recipes, not the training)."""
+    for i, q in enumerate(("medium", "expert")):
+        p = policy.init_params(jax.random.PRNGKey(i), obs_dim, act_dim, hidden=(16,))
+        policy.save_policy(root / f"{env_name}-{q}.npz", p, {"script": "test"})
+    snaps = []
+    for i, step in enumerate((0, 1000, 3000)):
+        p = policy.init_params(jax.random.PRNGKey(10 + i), obs_dim, act_dim, hidden=(16,))
+        f = f"{env_name}-replay/step_{step:09d}.npz"
+        policy.save_policy(root / f, p, {"script": "test", "step": step})
+        snaps.append({"file": f, "step": step})
+    manifest = {"snapshots": snaps, "medium_step": 4000}
+    (root / f"{env_name}-replay.json").write_text(json.dumps(manifest))
+
+
+def test_policy_recipes_end_to_end(tmp_path, monkeypatch):
+    monkeypatch.setenv("MJX_EDP_POLICY_DIR", str(tmp_path))
+    _write_fake_policies(tmp_path, "hopper", 11, 3)
+    kw = dict(num_envs=8, progress=False)
+    med, meta = gen.generate_arrays("hopper-medium", transitions=600, **kw)
+    exp, _ = gen.generate_arrays("hopper-expert", transitions=600, **kw)
+    assert meta["provenance"]["policy"]["sha256"] == policy.sha256(tmp_path / "hopper-medium.npz")
+    me, _ = gen.generate_arrays("hopper-medium-expert", transitions=1200, **kw)
+    # medium-expert is the medium dataset then the expert dataset, generated with the same seed.
+    np.testing.assert_array_equal(me["observations"][:600], med["observations"])
+    np.testing.assert_array_equal(me["observations"][600:], exp["observations"])
+    mr, meta = gen.generate_arrays("hopper-medium-replay", transitions=800, **kw)
+    assert len(mr["rewards"]) == 800
+    rows = [s["rows"] for s in json.loads(meta["provenance"]["policy"]["snapshots"])]
+    assert rows == [200, 400, 200]
+    # Parts are cut so that no episode runs from one snapshot's data into the next one's.
+    ends = mr["terminals"] | mr["timeouts"]
+    assert ends[199] and ends[599]
+
+
+# --------------------------------------------------------------------------- ant-maze
+
+
+@pytest.mark.parametrize("maze", mazes.MAZE_NAMES)
+def test_planner_reaches_goal_cell_from_every_cell(maze):
+    """A point that moves 0.5 m per step toward the waypoint reaches the goal from every free
+    cell, for every goal cell, without ever standing in a wall cell."""
+    planner = antmaze.Planner.for_maze(maze)
+    m = mazes.get_maze(maze)
+    free = m.free_cells
+    starts = jnp.asarray(mazes.cell_to_xy(free), jnp.float32) + 0.3
+    goals = jnp.asarray(mazes.cell_to_xy(free), jnp.float32) + 0.7
+    walls = jnp.asarray(m.walls)
+
+    def follow(start, goal):
+        def body(xy, _):
+            wp = planner.waypoint(xy, goal)
+            d = wp - xy
+            xy = xy + d * jnp.minimum(1.0, 0.5 / jnp.maximum(jnp.linalg.norm(d), 1e-6))
+            c = planner.cell(xy)
+            return xy, walls[c[0], c[1]]
+
+        xy, in_wall = jax.lax.scan(body, start, None, length=40 * len(free))
+        return jnp.linalg.norm(xy - goal), in_wall.any()
+
+    fn = jax.jit(jax.vmap(jax.vmap(follow, (0, None)), (None, 0)))
+    dist, in_wall = fn(starts, goals)
+    assert not bool(in_wall.any())
+    assert float(dist.max()) < 0.51
+
+
+def test_waypoint_rules():
+    planner = antmaze.Planner.for_maze("umaze")
+    goal = jnp.array([0.6, 8.9])
+    # In the goal's cell the waypoint is the goal itself.
+    np.testing.assert_allclose(planner.waypoint(jnp.array([-1.0, 7.0]), goal), goal)
+    # From the reset cell (0, 0) the next cell is (1, 2) -> centre (4, 0) + U(0, 1) per axis.
+    wp = np.asarray(planner.waypoint(jnp.array([0.2, 0.1]), goal))
+    assert 4.0 <= wp[0] <= 5.0 and 0.0 <= wp[1] <= 1.0
+    # Fixed within an episode (same goal), different for another goal.
+    np.testing.assert_array_equal(wp, planner.waypoint(jnp.array([1.5, -0.5]), goal))
+    assert not np.array_equal(wp, planner.waypoint(jnp.array([0.2, 0.1]), goal + 0.1))
+    x = antmaze.controller_input(jnp.arange(29.0), jnp.array([3.0, 5.0]))
+    assert x.shape == (29,) and np.isclose(np.linalg.norm(x[27:]), 10.0)
+    np.testing.assert_array_equal(x[:27], np.arange(2.0, 29.0))
+
+
+def test_relabel():
+    nobs = np.zeros((4, 29), np.float32)
+    nobs[:, :2] = [[0.0, 8.0], [0.4, 8.2], [0.0, 8.6], [5.0, 5.0]]
+    r, t = antmaze.relabel(nobs, (0.0, 8.0))
+    np.testing.assert_array_equal(r, [1, 1, 0, 0])
+    np.testing.assert_array_equal(t, [True, True, False, False])
+
+
+def test_antmaze_recipe_end_to_end(tmp_path, monkeypatch):
+    """umaze-diverse with a random-weight controller: goals per episode, multi-start, 1000-step
+    timeouts, rewards relabelled against the evaluation goal."""
+    monkeypatch.setenv("MJX_EDP_POLICY_DIR", str(tmp_path))
+    p = policy.init_params(jax.random.PRNGKey(0), 29, 8, hidden=(16,))
+    policy.save_policy(tmp_path / "antmaze-controller.npz", p, {"script": "test"})
+    data, meta = gen.generate_arrays(
+        "antmaze-umaze-diverse", transitions=2000, num_envs=2, progress=False
+    )
+    assert data["observations"].shape == (2000, 29) and data["infos/goal"].shape == (2000, 2)
+    np.testing.assert_array_equal(np.flatnonzero(data["timeouts"]), [999, 1999])
+    goals = data["infos/goal"]
+    assert np.all(goals[:1000] == goals[0]) and not np.allclose(goals[0], goals[1000])
+    goal = meta["provenance"]["relabel_goal"]
+    np.testing.assert_allclose(goal, (0.0, 8.0))  # the umaze evaluation goal cell's centre
+    expect = np.linalg.norm(data["next_observations"][:, :2] - goal, axis=1) <= 0.5
+    np.testing.assert_array_equal(data["terminals"], expect)
+    np.testing.assert_array_equal(data["rewards"], expect.astype(np.float32))
+    ends = scores_mod.episode_ends(data["terminals"], data["timeouts"], False)
+    assert ends.sum() == 2
+    starts = data["observations"][[0, 1000], :2]
+    assert np.linalg.norm(starts[0] - starts[1]) > 0.05  # multi-start (random free cell)
