@@ -1,0 +1,184 @@
+"""Training loop: run directory contents, checkpoint round trip, resume equal to an unbroken run,
+a non-finite loss keeping the last good checkpoint, the run-directory rule, config errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import jax
+import numpy as np
+import pytest
+from test_train_support import tiny_config, without_timing, write_tiny_dataset
+
+from mjx_edp.data.errors import DatasetError
+from mjx_edp.train import checkpoint as ck
+from mjx_edp.train.config import ConfigError, RunConfig
+from mjx_edp.train.loop import TrainingDiverged, train
+from mjx_edp.train.sinks import read_metrics
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return write_tiny_dataset(tmp_path_factory.mktemp("data") / "hopper-tiny.hdf5")
+
+
+@pytest.fixture(scope="module")
+def full_run(dataset, tmp_path_factory):
+    cfg = tiny_config(dataset, tmp_path_factory.mktemp("runs") / "full")
+    return cfg, train(cfg)
+
+
+class _Kill(Exception):
+    pass
+
+
+def _leaves_equal(a, b):
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(la) == len(lb)
+    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb, strict=True))
+
+
+def test_run_directory_contents(full_run):
+    cfg, run_dir = full_run
+    for name in ("config.json", "metrics.jsonl", "run_info.json", "learning_curve.png"):
+        assert (run_dir / name).is_file(), name
+    assert list((run_dir / "tensorboard").glob("events.out.tfevents.*"))
+    rows = read_metrics(run_dir)
+    assert [r["step"] for r in rows] == [10, 20, 30, 40]
+    evals = [r for r in rows if "eval/normalized_score" in r]
+    assert [r["step"] for r in evals] == [20, 40]
+    for key in ("eval/normalized_score_std", "eval/oms", "eval/rat", "train/iterations_per_s"):
+        assert key in evals[-1], key
+    scores = [r["eval/normalized_score"] for r in evals]
+    assert evals[-1]["eval/oms"] == pytest.approx(max(scores))
+    assert evals[-1]["eval/rat"] == pytest.approx(np.mean(scores))
+    assert evals[-1]["eval/episodes"] == 4 and evals[-1]["eval/blown_up"] == 0
+    info = json.loads((run_dir / "run_info.json").read_text())
+    assert info["git"]["revision"] and info["versions"]["jax"] == jax.__version__
+    assert info["sessions"][0]["compile_s"]["train_chunk"] > 0
+    assert info["sessions"][0]["eval_backend"] == "c"
+    saved = RunConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
+    assert saved == cfg.resolve()
+    assert ck.Checkpointer(run_dir, read_only=True).steps() == [20, 40]
+
+
+def test_checkpoint_round_trip(full_run):
+    cfg, run_dir = full_run
+    policy = ck.load_policy(run_dir)
+    assert policy.step == 40 and int(policy.state.step) == 40
+    assert policy.sampling.num_candidates == 4 and policy.sampling.method == "dpm_solver"
+    again = ck.load_policy(run_dir / "checkpoints" / "40")
+    assert _leaves_equal(policy.state, again.state)
+    older = ck.load_policy(run_dir, step=20)
+    assert not _leaves_equal(policy.state.agent.policy, older.state.agent.policy)
+    # The meta item carries what resuming needs.
+    assert policy.meta["eval_steps"] == [20, 40] and len(policy.meta["eval_history"]) == 2
+    obs = np.zeros((3, policy.obs_dim), np.float32)
+    a = np.asarray(jax.jit(policy.act)(obs, jax.random.PRNGKey(0)))
+    assert a.shape == (3, policy.act_dim) and np.all(np.abs(a) <= 1)
+    # Save -> restore of a whole TrainState gives identical leaves (params, opt states, rng...).
+    tmp = run_dir.parent / "roundtrip"
+    saver = ck.Checkpointer(tmp)
+    saver.save(7, policy.state, {"x": 1})
+    restored, meta = saver.restore(7, policy.state)
+    assert meta == {"x": 1} and _leaves_equal(restored, policy.state)
+    assert type(restored.agent) is type(policy.state.agent)
+
+
+def test_resume_equals_uninterrupted(full_run, dataset, tmp_path):
+    cfg_full, run_full = full_run
+    cfg = tiny_config(dataset, tmp_path / "killed")
+
+    def kill_at_30(step):
+        if step == 30:  # metrics of step 30 are written, the last checkpoint is step 20's
+            raise _Kill
+
+    with pytest.raises(_Kill):
+        train(cfg, on_chunk=kill_at_30)
+    assert [r["step"] for r in read_metrics(tmp_path / "killed")] == [10, 20, 30]
+    assert ck.Checkpointer(tmp_path / "killed", read_only=True).steps() == [20]
+    run_dir = train(cfg)  # the same command again
+    assert without_timing(read_metrics(run_dir)) == without_timing(read_metrics(run_full))
+    assert _leaves_equal(ck.load_policy(run_dir).state, ck.load_policy(run_full).state)
+    info = json.loads((run_dir / "run_info.json").read_text())
+    assert [s["from_step"] for s in info["sessions"]] == [0, 20]
+
+
+def test_extend_finished_run_and_refuse_other_config(full_run, tmp_path):
+    cfg, run_dir = full_run
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy)
+    before = (copy / "metrics.jsonl").read_text()
+    with pytest.raises(ConfigError, match="holds a different run"):
+        train(tiny_config(cfg.dataset_path, copy, seed=1))
+    assert (copy / "metrics.jsonl").read_text() == before  # untouched
+    with pytest.raises(ConfigError, match="not a run"):
+        (tmp_path / "other").mkdir()
+        (tmp_path / "other" / "notes.txt").write_text("mine")
+        train(tiny_config(cfg.dataset_path, tmp_path / "other"))
+    # train.steps may grow: the finished run continues from its last checkpoint.
+    longer = tiny_config(cfg.dataset_path, copy, train=dict(steps=50))
+    train(longer)
+    assert [r["step"] for r in read_metrics(copy)] == [10, 20, 30, 40, 50]
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):
+    data = tmp_path / "data.hdf5"
+    shutil.copy(dataset, data)
+    cfg = tiny_config(data, tmp_path / "run", train=dict(steps=20))
+    train(cfg)
+    write_tiny_dataset(data, reward_scale=1e37)  # same path, rewards whose squares overflow
+    with pytest.raises(TrainingDiverged, match="non-finite loss.*step 20"):
+        train(tiny_config(data, tmp_path / "run", train=dict(steps=40)))
+    assert ck.Checkpointer(tmp_path / "run", read_only=True).steps() == [20]
+    assert max(r["step"] for r in read_metrics(tmp_path / "run")) == 20
+
+
+def test_new_runs_get_new_directories(dataset, tmp_path):
+    from mjx_edp.train import rundir
+
+    cfg = tiny_config(dataset, None, runs_root=str(tmp_path)).resolve()
+    first, resuming = rundir.choose(cfg)
+    assert not resuming and first.parent == tmp_path
+    first.mkdir()
+    second, _ = rundir.choose(cfg)
+    assert second != first and not second.exists()
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (dict(train=dict(steps=0)), "train.steps"),
+        (dict(train=dict(steps=45)), "multiple of train.chunk"),
+        (dict(eval=dict(backend="gpu")), "eval.backend"),
+        (dict(sampling=dict(init_noise_scale=2.0)), "init_noise_scale"),
+        (dict(algo=dict(name="ppo")), "algo.name"),
+        (dict(algo=dict(overrides={"no_such_field": 1})), "no_such_field"),
+        (dict(path=None, dataset="hopper-perfect"), "unknown dataset"),
+        (dict(dataset="walker2d-medium"), "is for env 'walker2d'"),
+    ],
+)
+def test_bad_config_values(dataset, tmp_path, override, message):
+    path = override.pop("path", dataset)
+    cfg = tiny_config(path, tmp_path / "run", **override)
+    with pytest.raises(ConfigError, match=message):
+        train(cfg)
+    assert not (tmp_path / "run").exists()
+
+
+def test_config_from_dict_rejects_unknown_and_mistyped_keys():
+    with pytest.raises(ConfigError, match="unknown key"):
+        RunConfig.from_dict({"train": {"stepz": 3}})
+    with pytest.raises(ConfigError, match="expected int"):
+        RunConfig.from_dict({"seed": "zero"})
+    with pytest.raises(ConfigError, match="expected float"):
+        RunConfig.from_dict({"sampling": {"policy_scale": "big"}})
+    assert RunConfig.from_dict(RunConfig().to_dict()) == RunConfig()
+
+
+def test_dataset_not_fitting_env(tmp_path):
+    walker = write_tiny_dataset(tmp_path / "w.hdf5", env_name="walker2d", episodes=2, horizon=5)
+    with pytest.raises(DatasetError, match="width 17/6.*'hopper' has 11/3"):
+        train(tiny_config(walker, tmp_path / "run"))
+    assert not (tmp_path / "run").exists()

@@ -1,0 +1,83 @@
+"""`python -m mjx_edp.train` end to end in a subprocess: a Hydra `-m` sweep of two tiny runs, and
+bad input ending with one line, a non-zero exit status and no traceback."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from test_train_support import write_tiny_dataset
+
+TINY = [
+    "env=hopper",
+    "algo=edp_iql",
+    "algo.hidden=[32,32]",
+    "algo.batch_size=32",
+    "env.episode_length=20",
+    "train.steps=20",
+    "train.chunk=10",
+    "eval.every=20",
+    "eval.episodes=4",
+    "sampling.num_candidates=4",
+    "progress=false",
+]
+
+
+def _run(args, cwd, timeout=300):
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env.setdefault(
+        "JAX_COMPILATION_CACHE_DIR", os.path.join(os.path.dirname(__file__), "..", ".jax_cache")
+    )
+    return subprocess.run(
+        [sys.executable, "-m", "mjx_edp.train", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return write_tiny_dataset(tmp_path_factory.mktemp("data") / "hopper-tiny.hdf5")
+
+
+def test_cli_sweep_end_to_end(dataset, tmp_path):
+    r = _run(["-m", *TINY, f"dataset_path={dataset}", "runs_root=sweep", "seed=0,1"], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    runs = sorted((tmp_path / "sweep").iterdir())
+    assert len(runs) == 2, runs
+    seeds = set()
+    for run in runs:
+        cfg = json.loads((run / "config.json").read_text())["config"]
+        seeds.add(cfg["seed"])
+        assert cfg["algo"]["name"] == "edp_iql" and cfg["algo"]["hidden"] == [32, 32]
+        assert cfg["eval"]["backend"] == "c"  # auto on CPU
+        rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+        assert rows[-1]["step"] == 20 and "eval/normalized_score" in rows[-1]
+        assert (run / "checkpoints" / "20").is_dir()
+    assert seeds == {0, 1}
+    assert not (tmp_path / "outputs").exists() and not (tmp_path / "multirun").exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["train.steps=abc"], "train.steps='abc': expected int"),
+        (["eval.episodes=-3"], "eval.episodes=-3: must be a positive integer"),
+        (["algo=edp_xyz"], "edp_xyz"),
+        (["dataset=hopper-perfect", "dataset_path=null"], "unknown dataset 'hopper-perfect'"),
+        (["dataset_path=/no/such/file.hdf5"], "file not found"),
+        (["env=walker2d", "dataset=walker2d-medium"], "has observations/actions of width 11/3"),
+    ],
+)
+def test_cli_bad_input_one_line_no_traceback(dataset, tmp_path, args, message):
+    r = _run([*TINY, f"dataset_path={dataset}", "run_dir=run", *args], tmp_path, timeout=120)
+    assert r.returncode != 0
+    assert "Traceback" not in r.stderr + r.stdout
+    assert message in r.stderr, r.stderr[-2000:]
+    assert not (tmp_path / "run").exists()
