@@ -180,8 +180,8 @@ def test_policy_file_roundtrip_and_brax_equivalence(tmp_path):
 
 
 def test_replay_shares():
-    assert gen.replay_shares([0, 100, 300], 400, 40) == [10, 20, 10]
-    assert sum(gen.replay_shares([0, 7, 13], 50, 101)) == 101
+    assert gen.replay_shares([100, 300, 400], 40) == [10, 20, 10]
+    assert sum(gen.replay_shares([7, 13, 50], 101)) == 101
 
 
 def _write_fake_policies(root, env_name, obs_dim, act_dim):
@@ -190,7 +190,7 @@ def _write_fake_policies(root, env_name, obs_dim, act_dim):
         p = policy.init_params(jax.random.PRNGKey(i), obs_dim, act_dim, hidden=(16,))
         policy.save_policy(root / f"{env_name}-{q}.npz", p, {"script": "test"})
     snaps = []
-    for i, step in enumerate((0, 1000, 3000)):
+    for i, step in enumerate((1000, 3000, 4000)):
         p = policy.init_params(jax.random.PRNGKey(10 + i), obs_dim, act_dim, hidden=(16,))
         f = f"{env_name}-replay/step_{step:09d}.npz"
         policy.save_policy(root / f, p, {"script": "test", "step": step})
@@ -296,3 +296,28 @@ def test_antmaze_recipe_end_to_end(tmp_path, monkeypatch):
     assert ends.sum() == 2
     starts = data["observations"][[0, 1000], :2]
     assert np.linalg.norm(starts[0] - starts[1]) > 0.05  # multi-start (random free cell)
+
+
+# --------------------------------------------------------------------------- training (slow)
+
+
+@pytest.mark.slow
+def test_train_behaviour_tiny_then_generate(tmp_path, monkeypatch):
+    """Brax SAC for 2000 steps on CPU: snapshots converted (checked against Brax's inference),
+    evaluated, medium/expert/replay files written, and the datasets generate from them."""
+    from mjx_edp.data.generate import train_behaviour
+
+    out = tmp_path / "policies"
+    argv = ["hopper", "--steps", "2000", "--out", str(out), "--snapshots", "2", "--num-envs", "4"]
+    argv += ["--batch-size", "64", "--grad-updates-per-step", "1", "--min-replay", "200"]
+    argv += ["--eval-steps", "2000", "--eval-envs", "4", "--brax-eval-envs", "2"]
+    assert train_behaviour.main(argv) == 0
+    summary = json.loads((out / "hopper-training.json").read_text())
+    assert [r["step"] for r in summary["snapshots"]] == [1100, 2000]
+    assert all(r["conversion_error"] < 1e-4 for r in summary["snapshots"])
+    expert = json.loads((out / "hopper-expert.json").read_text())
+    assert expert["step"] == 2000 and expert["sha256"] == policy.sha256(out / "hopper-expert.npz")
+    monkeypatch.setenv("MJX_EDP_POLICY_DIR", str(out))
+    for name in ("hopper-medium", "hopper-medium-replay", "hopper-medium-expert"):
+        data, _ = gen.generate_arrays(name, transitions=400, num_envs=4, progress=False)
+        assert len(data["rewards"]) == 400

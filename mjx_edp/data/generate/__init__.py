@@ -217,15 +217,16 @@ def _locomotion(name, env_name, quality, n, seed, num_envs, backend, progress, o
     raise ValueError(quality)
 
 
-def replay_shares(steps: list[int], medium_step: int, n: int) -> list[int]:
-    """Rows per snapshot: proportional to the env steps each acted, up to the medium step."""
-    bounds = [*steps[1:], medium_step]
-    used = np.array([max(b - s, 0) for s, b in zip(steps, bounds, strict=True)], np.float64)
+def replay_shares(steps: list[int], n: int) -> list[int]:
+    """Rows per snapshot, proportional to the env steps each stands for: snapshot k (saved at
+    `steps[k]`) represents the policy that acted from `steps[k-1]` (0 for the first) to it."""
+    prev = [0, *steps[:-1]]
+    used = np.array([max(s - p, 0) for s, p in zip(steps, prev, strict=True)], np.float64)
     if used.sum() <= 0:
         used = np.ones(len(steps))
     raw = used / used.sum() * n
     counts = np.floor(raw).astype(int)
-    for i in np.argsort(-(raw - counts))[: n - counts.sum()]:
+    for i in np.argsort(-(raw - counts), kind="stable")[: n - counts.sum()]:
         counts[i] += 1
     return counts.tolist()
 
@@ -235,8 +236,8 @@ def _medium_replay(name, env, env_name, n, seed, num_envs, progress, provenance)
 
     manifest_path = policy.policy_dir() / f"{env_name}-replay.json"
     manifest = json.loads(manifest_path.read_text())
-    snaps = manifest["snapshots"]  # [{"file", "step"}], ordered by step, up to medium
-    counts = replay_shares([s["step"] for s in snaps], manifest["medium_step"], n)
+    snaps = manifest["snapshots"]  # [{"file", "step"}], ordered by step, the last is medium
+    counts = replay_shares([s["step"] for s in snaps], n)
     col = _collector(env, "mlp", n, num_envs)
     parts, used = [], []
     for i, (snap, count) in enumerate(zip(snaps, counts, strict=True)):

@@ -1,0 +1,243 @@
+"""Train a locomotion behaviour policy with Brax's SAC in our MJX env; save snapshots.
+
+    python -m mjx_edp.data.generate.train_behaviour hopper --steps 3000000 \
+        --out mjx_edp/data/generate/policies            # on a GPU (prints this when on CPU)
+
+D4RL's recipe (SPEC §3.2): SAC, 2 x 256 ReLU tanh-Gaussian actor, actions *sampled*. Brax's SAC
+(`brax_adapter.sac_train`, fresh auto-resets) checkpoints `(normalizer, policy)` after every
+training epoch (`--snapshots` of them, orbax, in a temporary directory). Each snapshot is
+converted to our policy format (`policy.from_brax`, checked against Brax's own inference
+function), then evaluated with *our* collector and the stochastic policy, the way the data will
+be collected: mean return over the complete episodes of `--eval-steps` env steps.
+
+Written to `--out`:
+- `{env}-expert.npz` (+ .json): the final snapshot (target: D4RL normalized >= 90);
+- `{env}-medium.npz`: the snapshot whose return is nearest 1/3 of the expert's, preferring
+  normalized scores in [30, 65] (D4RL's medium);
+- `{env}-replay/step_*.npz` and `{env}-replay.json`: every snapshot up to medium, for the
+  reconstructed `medium-replay` buffer (`generate/__init__.py` explains how);
+- `{env}-training.json`: every snapshot's step, return and normalized score.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from mjx_edp.data import scores
+from mjx_edp.data.generate import collector, policy
+
+MEDIUM_RANGE = (30.0, 65.0)
+
+
+def evaluate(env, params, eval_steps: int, num_envs: int, seed: int) -> dict[str, float]:
+    """Mean/std return of the stochastic policy over the complete episodes of a collection run."""
+    col = collector.Collector(
+        env, policy.sample_action, num_envs=num_envs, chunk_steps=min(1000, eval_steps)
+    )
+    data = col.run(params, eval_steps, seed, progress=False)
+    returns = collector.episode_returns(data)
+    if returns.size == 0:
+        return {"return_mean": float("nan"), "return_std": float("nan"), "episodes": 0}
+    return {
+        "return_mean": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "episodes": int(returns.size),
+    }
+
+
+def check_conversion(make_policy, brax_params, ours: dict, obs_dim: int) -> float:
+    """Max |ours - Brax| of the deterministic action on random observations (must be ~0)."""
+    obs = jax.random.normal(jax.random.PRNGKey(1), (16, obs_dim))
+    brax_action, _ = make_policy(brax_params, deterministic=True)(obs, jax.random.PRNGKey(0))
+    ours_action = policy.mode_action({k: jax.numpy.asarray(v) for k, v in ours.items()}, obs)
+    err = float(np.max(np.abs(np.asarray(brax_action) - np.asarray(ours_action))))
+    if err > 1e-4:
+        raise RuntimeError(f"converted policy disagrees with Brax's by {err}")
+    return err
+
+
+def pick_medium(rows: list[dict[str, Any]], expert_return: float) -> int:
+    """Index of the snapshot nearest 1/3 of the expert return, within MEDIUM_RANGE if any is."""
+    target = expert_return / 3.0
+    lo, hi = MEDIUM_RANGE
+    inside = [i for i, r in enumerate(rows) if lo <= r["normalized"] <= hi]
+    pool = inside or list(range(len(rows)))
+    return min(pool, key=lambda i: abs(rows[i]["return_mean"] - target))
+
+
+def gpu_command(env: str, steps: int, out: str) -> str:
+    return f"python -m mjx_edp.data.generate.train_behaviour {env} --steps {steps} --out {out}"
+
+
+def _load_checkpoints(ckpt_dir: Path):
+    from brax.training import checkpoint as brax_ckpt
+
+    for sub in sorted(p for p in ckpt_dir.iterdir() if p.is_dir() and p.name.isdigit()):
+        yield int(sub.name), brax_ckpt.load(sub)
+
+
+def _normalizer(tree):
+    """Restored normalizer state: a RunningStatisticsState or its dict."""
+    if isinstance(tree, dict):
+        return type("Stats", (), {"mean": tree["mean"], "std": tree["std"]})
+    return tree
+
+
+def install_brax_replication() -> None:
+    """`jax.device_put_replicated` (removed in jax 0.10) for Brax's SAC/PPO, sharded over a
+    mesh axis named like Brax's pmap axis ('i'): with another axis name (the adapter's shim
+    uses 'd') SAC's evaluator fails with "mesh should be the same across the entire program"
+    when it mixes replicated arrays with pmap outputs."""
+
+    def device_put_replicated(x, devices):
+        devices = list(devices)
+        mesh = jax.sharding.Mesh(devices, ("i",))
+        spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("i"))
+
+        def put(leaf):
+            return jax.device_put(jax.numpy.stack([jax.numpy.asarray(leaf)] * len(devices)), spec)
+
+        return jax.tree.map(put, x)
+
+    jax.device_put_replicated = device_put_replicated
+
+
+def train(args: argparse.Namespace) -> dict[str, Any]:
+    from mjx_edp import envs
+    from mjx_edp.data.generate import default_backend, device_name
+    from mjx_edp.envs import brax_adapter
+
+    install_brax_replication()
+    backend = args.backend or default_backend()
+    env = envs.make(args.env, backend=backend, time_limit=False)
+    eval_env = envs.make(args.env, backend=backend)
+    obs_dim = env.observation_size
+    hyper = dict(
+        num_timesteps=args.steps,
+        episode_length=1000,
+        num_envs=args.num_envs,
+        num_evals=args.snapshots + 1,
+        num_eval_envs=args.brax_eval_envs,
+        learning_rate=args.lr,
+        discounting=0.99,
+        batch_size=args.batch_size,
+        grad_updates_per_step=args.grad_updates_per_step,
+        min_replay_size=args.min_replay,
+        max_replay_size=args.max_replay or args.steps,
+        normalize_observations=True,
+        reward_scaling=1.0,
+        tau=0.005,
+        seed=args.seed,
+    )
+    brax_log: list[dict[str, float]] = []
+
+    def progress(step, metrics):
+        row = {"step": int(step), **{k: float(v) for k, v in metrics.items() if "eval/" in k}}
+        brax_log.append(row)
+        print(
+            f"[sac] step {step}: eval/episode_reward {row.get('eval/episode_reward')}", flush=True
+        )
+
+    out = Path(args.out)
+    t0 = time.time()
+    with tempfile.TemporaryDirectory() as tmp:
+        make_policy, _, _ = brax_adapter.sac_train(
+            env, checkpoint_logdir=tmp, progress_fn=progress, **hyper
+        )
+        train_seconds = time.time() - t0
+        rows, snaps = [], []
+        for step, (norm, pol) in _load_checkpoints(Path(tmp)):
+            ours = policy.from_brax(_normalizer(norm), pol, normalize_observations=True)
+            err = check_conversion(make_policy, (norm, pol), ours, obs_dim)
+            params = {k: jax.numpy.asarray(v) for k, v in ours.items()}
+            ev = evaluate(eval_env, params, args.eval_steps, args.eval_envs, args.seed + 1)
+            ev["normalized"] = float(scores.normalized_score(args.env, ev["return_mean"]))
+            rows.append({"step": step, **ev, "conversion_error": err})
+            snaps.append(ours)
+            print(
+                f"[eval] step {step}: return {ev['return_mean']:.1f} "
+                f"(normalized {ev['normalized']:.1f}, {ev['episodes']} episodes)",
+                flush=True,
+            )
+    if not rows:
+        raise RuntimeError("Brax saved no checkpoint: use more --steps or --snapshots")
+    expert_i = len(rows) - 1
+    medium_i = pick_medium(rows[:expert_i] or rows, rows[expert_i]["return_mean"])
+    base = {
+        "script": "mjx_edp.data.generate.train_behaviour",
+        "algorithm": "brax SAC (mjx_edp.envs.brax_adapter.sac_train)",
+        "env": args.env,
+        "env_config": json.dumps(dataclasses.asdict(env.unwrapped.config)),
+        "seed": args.seed,
+        "total_steps": args.steps,
+        "device": device_name(),
+        "hyperparameters": hyper,
+        "train_seconds": round(train_seconds, 1),
+        "eval": {"steps": args.eval_steps, "envs": args.eval_envs, "actions": "sampled"},
+    }
+    for role, i in (("expert", expert_i), ("medium", medium_i)):
+        prov = dict(base, role=role, **rows[i])
+        policy.save_policy(out / f"{args.env}-{role}.npz", snaps[i], prov)
+    replay = []
+    for i in range(medium_i + 1):
+        f = f"{args.env}-replay/step_{rows[i]['step']:09d}.npz"
+        policy.save_policy(out / f, snaps[i], dict(base, role="replay", **rows[i]))
+        replay.append({"file": f, "step": rows[i]["step"]})
+    manifest = {
+        "snapshots": replay,
+        "medium_step": rows[medium_i]["step"],
+        "note": "snapshot k acted from the previous snapshot's step to its own",
+    }
+    (out / f"{args.env}-replay.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    summary = dict(base, snapshots=rows, brax_eval=brax_log, medium_index=medium_i)
+    (out / f"{args.env}-training.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def parse(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m mjx_edp.data.generate.train_behaviour")
+    p.add_argument("env", choices=["hopper", "walker2d", "halfcheetah"])
+    p.add_argument("--steps", type=int, required=True, help="environment steps of SAC")
+    p.add_argument("--out", default="mjx_edp/data/generate/policies")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--snapshots", type=int, default=40, help="checkpoints (evals) during training")
+    p.add_argument("--num-envs", type=int, default=128)
+    p.add_argument("--batch-size", type=int, default=512)
+    p.add_argument("--grad-updates-per-step", type=int, default=64)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--min-replay", type=int, default=10_000)
+    p.add_argument("--max-replay", type=int, default=1_000_000)
+    p.add_argument("--brax-eval-envs", type=int, default=16)
+    p.add_argument("--eval-steps", type=int, default=50_000, help="env steps per snapshot eval")
+    p.add_argument("--eval-envs", type=int, default=50)
+    p.add_argument("--backend", choices=["mjx", "c"], default=None)
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse(argv)
+    if jax.default_backend() == "cpu":
+        print(
+            "note: training on CPU; real behaviour policies are GPU work. On a GPU run:\n  "
+            + gpu_command(args.env, args.steps, args.out),
+            file=sys.stderr,
+        )
+    summary = train(args)
+    for r in summary["snapshots"]:
+        print(json.dumps({k: r[k] for k in ("step", "return_mean", "normalized", "episodes")}))
+    print(f"wrote {args.out}/{args.env}-{{expert,medium}}.npz, {args.env}-replay/, manifests")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
