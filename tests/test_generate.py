@@ -321,3 +321,40 @@ def test_train_behaviour_tiny_then_generate(tmp_path, monkeypatch):
     for name in ("hopper-medium", "hopper-medium-replay", "hopper-medium-expert"):
         data, _ = gen.generate_arrays(name, transitions=400, num_envs=4, progress=False)
         assert len(data["rewards"]) == 400
+
+
+def test_goal_reach_env_rewards_progress():
+    env = antmaze.GoalReachEnv(antmaze.GoalReachConfig(backend="c", episode_length=50))
+    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    assert s.obs.shape == (29,) and np.isclose(np.linalg.norm(s.obs[27:]), 10.0)
+    d = float(jnp.linalg.norm(s.data.qpos[:2] - s.info["goal"]))
+    assert 1.0 <= d <= 6.0
+    n = jax.jit(env.step)(s, jnp.zeros(8))
+    d1 = float(jnp.linalg.norm(n.data.qpos[:2] - s.info["goal"]))
+    np.testing.assert_allclose(float(n.reward), (d - d1) / env.dt, rtol=1e-3, atol=1e-4)
+    assert float(n.done) == 0.0
+
+
+def test_antmaze_success_cli_missing_controller(tmp_path, monkeypatch, capsys):
+    from mjx_edp.data.generate import antmaze_success
+
+    monkeypatch.setenv("MJX_EDP_POLICY_DIR", str(tmp_path))
+    assert antmaze_success.main(["umaze"]) == 1
+    err = capsys.readouterr().err
+    assert "antmaze-controller.npz" in err and "train_antmaze" in err
+
+
+@pytest.mark.slow
+def test_train_antmaze_tiny_then_success(tmp_path):
+    from mjx_edp.data.generate import antmaze_success, train_antmaze
+
+    argv = ["--steps", "4000", "--out", str(tmp_path), "--num-envs", "8", "--batch-size", "8"]
+    argv += ["--num-minibatches", "2", "--unroll-length", "10", "--evals", "2"]
+    argv += ["--brax-eval-envs", "2", "--episode-length", "100", "--success-mazes", "umaze"]
+    argv += ["--success-episodes", "4"]
+    assert train_antmaze.main(argv) == 0
+    prov = json.loads((tmp_path / "antmaze-controller.json").read_text())
+    assert prov["conversion_error"] < 1e-4 and 0.0 <= prov["success_rate"]["umaze"] <= 1.0
+    params, _ = policy.load_policy(tmp_path / "antmaze-controller.npz")
+    rate = antmaze_success.measure("umaze", params, episodes=4, backend="c")
+    assert 0.0 <= rate <= 1.0

@@ -1,0 +1,149 @@
+"""Train the ant-maze goal-reaching controller with Brax's PPO in MJX; save it as a policy file.
+
+    python -m mjx_edp.data.generate.train_antmaze --steps 200000000 \
+        --out mjx_edp/data/generate/policies              # on a GPU (printed when on CPU)
+
+The controller sees the ant state without x, y and the goal relative to the torso rescaled to
+norm 10 (`antmaze.controller_input`, 29 inputs) and outputs the 8 motor commands; it is trained
+in `antmaze.GoalReachEnv` (the bare ant with D4RL's settings, goals 1-6 m away in a random
+direction, reward = progress toward the goal per second + 1 on reaching it, a new goal on each
+arrival, terminal when the torso falls). In the mazes the BFS planner feeds it waypoints one cell
+ahead, so reaching nearby points in any direction is all it needs. Network: D4RL's SAC actor
+shape (2 x 256 ReLU, tanh-Gaussian) so it is stored in the same format as the locomotion
+policies (`policy.py`); the value net is 2 x 256 too. At the end the success rate of the noisy
+collection policy in every maze is measured (`antmaze_success`) and stored in the sidecar.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+
+from mjx_edp.data.generate import antmaze, policy
+from mjx_edp.data.generate.train_behaviour import check_conversion, install_brax_replication
+
+
+def train(args: argparse.Namespace) -> dict[str, Any]:
+    from brax.training.agents.ppo import networks as ppo_networks
+    from flax import linen
+
+    from mjx_edp.data.generate import CONTROLLER_STEM, antmaze_success, default_backend, device_name
+    from mjx_edp.envs import brax_adapter
+
+    install_brax_replication()
+    backend = args.backend or default_backend()
+    config = antmaze.GoalReachConfig(episode_length=args.episode_length, backend=backend)
+    env = antmaze.GoalReachEnv(config)
+    factory = functools.partial(
+        ppo_networks.make_ppo_networks,
+        policy_hidden_layer_sizes=(256, 256),
+        value_hidden_layer_sizes=(256, 256),
+        activation=linen.relu,
+    )
+    hyper = dict(
+        num_timesteps=args.steps,
+        episode_length=args.episode_length,
+        num_envs=args.num_envs,
+        num_eval_envs=args.brax_eval_envs,
+        num_evals=args.evals,
+        learning_rate=args.lr,
+        entropy_cost=1e-3,
+        discounting=0.97,
+        unroll_length=args.unroll_length,
+        batch_size=args.batch_size,
+        num_minibatches=args.num_minibatches,
+        num_updates_per_batch=4,
+        normalize_observations=True,
+        reward_scaling=0.1,
+        seed=args.seed,
+    )
+    snapshots: list[tuple[int, Any]] = []
+    log: list[dict[str, float]] = []
+
+    def keep(step, make_policy, params):
+        snapshots.append((int(step), make_policy, params))
+
+    def progress(step, metrics):
+        row = {"step": int(step), **{k: float(v) for k, v in metrics.items() if "eval/" in k}}
+        log.append(row)
+        print(
+            f"[ppo] step {step}: eval/episode_reward {row.get('eval/episode_reward')}", flush=True
+        )
+
+    t0 = time.time()
+    brax_adapter.ppo_train(
+        env, network_factory=factory, policy_params_fn=keep, progress_fn=progress, **hyper
+    )
+    seconds = time.time() - t0
+    step, make_policy, (norm, pol, _value) = snapshots[-1]
+    ours = policy.from_brax(norm, pol, normalize_observations=True)
+    err = check_conversion(make_policy, (norm, pol), ours, antmaze.CONTROLLER_INPUT_DIM)
+    params = {k: jax.numpy.asarray(v) for k, v in ours.items()}
+    success = {}
+    for maze in args.success_mazes:
+        success[maze] = antmaze_success.measure(
+            maze, params, episodes=args.success_episodes, backend=backend, seed=args.seed
+        )
+        print(f"[success] {maze}: {success[maze]:.3f}", flush=True)
+    prov = {
+        "script": "mjx_edp.data.generate.train_antmaze",
+        "algorithm": "brax PPO (mjx_edp.envs.brax_adapter.ppo_train)",
+        "env": "antmaze.GoalReachEnv",
+        "env_config": json.dumps(dataclasses.asdict(config)),
+        "seed": args.seed,
+        "steps": step,
+        "device": device_name(),
+        "hyperparameters": {k: v for k, v in hyper.items()},
+        "train_seconds": round(seconds, 1),
+        "conversion_error": err,
+        "success_rate": success,
+        "success_episodes": args.success_episodes,
+        "brax_eval": log,
+    }
+    out = Path(args.out) / f"{CONTROLLER_STEM}.npz"
+    policy.save_policy(out, ours, prov)
+    return prov
+
+
+def parse(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m mjx_edp.data.generate.train_antmaze")
+    p.add_argument("--steps", type=int, required=True)
+    p.add_argument("--out", default="mjx_edp/data/generate/policies")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--episode-length", type=int, default=500)
+    p.add_argument("--num-envs", type=int, default=2048)
+    p.add_argument("--batch-size", type=int, default=1024)
+    p.add_argument("--num-minibatches", type=int, default=32)
+    p.add_argument("--unroll-length", type=int, default=20)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--evals", type=int, default=20)
+    p.add_argument("--brax-eval-envs", type=int, default=128)
+    p.add_argument("--success-mazes", nargs="*", default=["umaze", "medium", "large"])
+    p.add_argument("--success-episodes", type=int, default=200)
+    p.add_argument("--backend", choices=["mjx", "c"], default=None)
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse(argv)
+    if jax.default_backend() == "cpu":
+        print(
+            "note: training on CPU; the real controller is GPU work. On a GPU run:\n  "
+            f"python -m mjx_edp.data.generate.train_antmaze --steps {args.steps} --out {args.out}",
+            file=sys.stderr,
+        )
+    prov = train(args)
+    print(json.dumps({"steps": prov["steps"], "success_rate": prov["success_rate"]}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
