@@ -144,17 +144,11 @@ class AntMaze(MjxEnv):
         return centre + jax.random.uniform(k_noise, (2,), maxval=self.config.start_noise)
 
     def _state(self, data, goal, rng) -> State:
-        zero = jnp.zeros((), jnp.float32)
-        dist = jnp.linalg.norm(data.qpos[:2] - goal)
-        return State(
-            data=data,
-            obs=self._get_obs(data),
-            reward=zero,
-            done=zero,
-            truncation=zero,
-            metrics={"distance_to_goal": dist, "success": zero},
-            info={"rng": rng, "goal": goal, "steps": jnp.zeros((), jnp.int32)},
-        )
+        metrics = {
+            "distance_to_goal": jnp.linalg.norm(data.qpos[:2] - goal),
+            "success": jnp.zeros(()),
+        }
+        return self.first_state(data, self._get_obs(data), metrics, {"rng": rng, "goal": goal})
 
     def reset(self, rng: jax.Array) -> State:
         rng, k_goal, k_start, k_q, k_v = jax.random.split(rng, 5)

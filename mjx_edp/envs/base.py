@@ -116,6 +116,14 @@ class MjxEnv:
 
         return jax.lax.fori_loop(0, self._n_frames, body, data)
 
+    def first_state(self, data: mjx.Data, obs: jax.Array, metrics: dict, info: dict) -> State:
+        """The State that starts an episode: zero reward, not done, not truncated."""
+        zero = jnp.zeros((), jnp.float32)
+        info = {**info, "steps": jnp.zeros((), jnp.int32)}
+        return State(
+            data=data, obs=obs, reward=zero, done=zero, truncation=zero, metrics=metrics, info=info
+        )
+
     # ---- the API subclasses implement ---------------------------------------------------------
     def reset(self, rng: jax.Array) -> State:
         raise NotImplementedError

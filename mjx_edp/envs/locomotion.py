@@ -132,15 +132,7 @@ class Locomotion(MjxEnv):
     def _state(self, data, rng) -> State:
         zero = jnp.zeros((), jnp.float32)
         metrics = {"x_position": data.qpos[0], "reward_forward": zero, "reward_ctrl": zero}
-        return State(
-            data=data,
-            obs=self._get_obs(data),
-            reward=zero,
-            done=zero,
-            truncation=zero,
-            metrics=metrics,
-            info={"rng": rng, "steps": jnp.zeros((), jnp.int32)},
-        )
+        return self.first_state(data, self._get_obs(data), metrics, {"rng": rng})
 
     def reset(self, rng: jax.Array) -> State:
         rng, k1, k2 = jax.random.split(rng, 3)
