@@ -1,0 +1,152 @@
+"""Many checkpoints of many runs in one compiled evaluation: the agent states of every chosen
+checkpoint and seed are stacked on one leading axis and `vmap`-ed together with the episodes.
+Runs whose programs differ (env, agent config, sampler) form separate groups, one program each."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_edp.eval import metrics as em
+from mjx_edp.eval.evaluator import make_evaluator
+from mjx_edp.train import checkpoint as ck
+from mjx_edp.train.config import RunConfig
+from mjx_edp.train.program import eval_key
+from mjx_edp.train.setup import build_agent, build_env, eval_sampling
+
+
+@dataclasses.dataclass
+class RunCheckpoints:
+    run_dir: Path
+    config: RunConfig
+    steps: list[int]
+    states: object  # agent states, leaves (len(steps), num_seeds, ...)
+    obs_dim: int
+    act_dim: int
+
+
+def select_steps(available: list[int], which: str | list[int]) -> list[int]:
+    if which == "all":
+        return list(available)
+    if which == "last":
+        return available[-1:]
+    wanted = [int(s) for s in which]
+    missing = sorted(set(wanted) - set(available))
+    if missing:
+        raise ck.CheckpointError(f"no checkpoint at step(s) {missing}; have {available}")
+    return wanted
+
+
+def load_run(path: str | Path, which: str | list[int] = "all") -> RunCheckpoints:
+    run_dir, step = ck.resolve_checkpoint(path)
+    cfg = ck.read_run_config(run_dir)
+    if not ck.checkpoint_dir(run_dir).is_dir():
+        raise ck.CheckpointError(f"{run_dir}: has no checkpoints/")
+    mngr = ck.Checkpointer(run_dir, read_only=True)
+    available = mngr.steps()
+    if not available:
+        raise ck.CheckpointError(f"{run_dir}: has no complete checkpoint")
+    steps = select_steps(available, [step] if step is not None else which)
+    meta = mngr.read_meta(steps[0])
+    obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
+    target = ck.abstract_state(cfg, build_agent(cfg), obs_dim, act_dim)
+    states = [mngr.restore(s, target)[0].agent for s in steps]
+    mngr.close()
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *states)
+    return RunCheckpoints(run_dir, cfg, steps, stacked, obs_dim, act_dim)
+
+
+def program_key(cfg: RunConfig) -> str:
+    """Runs that share this key can be stacked into one program."""
+    d = cfg.to_dict()
+    return json.dumps(
+        {k: d[k] for k in ("env", "algo", "sampling", "dataset")} | {"maze": cfg.maze},
+        sort_keys=True,
+    )
+
+
+def evaluate_runs(
+    runs: list[RunCheckpoints],
+    episodes: int,
+    seed: int | None = None,
+    backend: str | None = None,
+    record_xy: bool = False,
+) -> tuple[list[dict], dict]:
+    """Per run: {"steps", "scores" (ckpts, seeds, episodes), "success", "xy" ...}; plus timing."""
+    groups: dict[str, list[int]] = {}
+    for i, r in enumerate(runs):
+        groups.setdefault(program_key(r.config), []).append(i)
+    results: list[dict] = [{} for _ in runs]
+    timing = {"compile_s": 0.0, "run_s": 0.0, "env_steps": 0.0, "programs": len(groups)}
+    for idx in groups.values():
+        cfg = runs[idx[0]].config
+        agent = build_agent(cfg)
+        env = build_env(cfg, backend=backend)
+        sampling = eval_sampling(cfg, agent)
+        evaluate = jax.vmap(make_evaluator(env, agent.act, sampling, episodes, record_xy))
+        # (ckpts, seeds, ...) of every run of the group, flattened to one policy axis
+        flat = [jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), runs[i].states) for i in idx]
+        sizes = [jax.tree.leaves(f)[0].shape[0] for f in flat]
+        states = jax.tree.map(lambda *x: jnp.concatenate(x), *flat)
+        keys = jnp.concatenate([policy_keys(runs[i], seed) for i in idx])
+        t = time.perf_counter()
+        fn = jax.jit(evaluate).lower(states, keys).compile()
+        timing["compile_s"] += time.perf_counter() - t
+        t = time.perf_counter()
+        out = jax.device_get(fn(states, keys))
+        timing["run_s"] += time.perf_counter() - t
+        timing["env_steps"] += float(np.sum(out["lengths"]))
+        start = 0
+        for i, n in zip(idx, sizes, strict=True):
+            r = runs[i]
+            shape = (len(r.steps), n // len(r.steps))
+            part = {k: np.asarray(v[start : start + n]) for k, v in out.items()}
+            part = {k: v.reshape(shape + v.shape[1:]) for k, v in part.items()}
+            part["scores"] = em.episode_scores(r.config.env.name, part["returns"])
+            part["steps"] = r.steps
+            results[i] = part
+            start += n
+    return results, timing
+
+
+def policy_keys(run: RunCheckpoints, seed: int | None) -> jax.Array:
+    """One evaluation key per (checkpoint, seed). By default the training run's own evaluation
+    keys (`program.eval_key`), so a checkpoint scores here exactly as it did during training;
+    `seed` folds in a different draw of episodes."""
+    keys = jnp.stack([eval_key(run.config, s) for s in run.steps])  # (ckpts, seeds, 2)
+    if seed is not None:
+        keys = jax.vmap(jax.vmap(lambda k: jax.random.fold_in(k, seed)))(keys)
+    return keys.reshape(-1, keys.shape[-1])
+
+
+def summarize_run(res: dict) -> dict:
+    """Per checkpoint mean ± std over all episodes and seeds; OMS / RAT per seed over the
+    evaluated checkpoints, reported as mean ± std over seeds."""
+    scores = res["scores"]  # (ckpts, seeds, episodes)
+    per_seed = scores.mean(-1)  # (ckpts, seeds)
+    rows = [
+        {
+            "step": int(s),
+            "mean": float(scores[i].mean()),
+            "std": float(scores[i].std()),
+            "seed_std": float(per_seed[i].std()),
+            "episodes": int(scores[i].size),
+            "blown_up": int(res["blown_up"][i].sum()),
+        }
+        for i, s in enumerate(res["steps"])
+    ]
+    o, r = em.oms(per_seed), em.rat(per_seed)
+    return {
+        "checkpoints": rows,
+        "oms": float(o.mean()),
+        "oms_std": float(o.std()),
+        "rat": float(r.mean()),
+        "rat_std": float(r.std()),
+        "seeds": int(per_seed.shape[1]),
+    }

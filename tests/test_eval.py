@@ -1,0 +1,178 @@
+"""Evaluation: the masked, NaN-guarded batched rollout (on a fake env with known answers), batched
+checkpoint evaluation through `python -m mjx_edp.eval` reproducing the training-time scores, the
+Gymnasium cross-check, the ant-maze trajectory plot, and missing / corrupt checkpoints."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import struct
+from test_train_support import tiny_config, write_tiny_dataset
+
+from mjx_edp.envs.base import State
+from mjx_edp.eval import __main__ as eval_cli
+from mjx_edp.eval.evaluator import make_evaluator
+from mjx_edp.train.loop import train
+from mjx_edp.train.sinks import read_metrics
+
+
+@struct.dataclass
+class _Data:
+    qpos: jax.Array
+
+
+class CountingEnv:
+    """Episode with id i (drawn at reset, shown in info["goal"]) earns 1 + action per step and
+    terminates after i + 2 steps; id 3 blows up (NaN observation) at its 2nd step. Limit 6."""
+
+    episode_length = 6
+
+    def reset(self, key):
+        i = jax.random.randint(key, (), 0, 6).astype(jnp.float32)
+        z = jnp.zeros(())
+        info = {"goal": jnp.stack([i, i])}
+        return State(_Data(jnp.zeros(2)), jnp.stack([z, i]), z, z, z, {}, info)
+
+    def step(self, s, a):
+        t, i = s.obs[0] + 1, s.obs[1]
+        obs = jnp.where((i == 3) & (t == 2), jnp.nan, jnp.stack([t, i]))
+        done = (t >= i + 2).astype(jnp.float32)
+        trunc = ((t >= self.episode_length) & (done == 0)).astype(jnp.float32)
+        xy = jnp.stack([t, -t])
+        return s.replace(data=_Data(xy), obs=obs, reward=1.0 + a.sum(), done=done, truncation=trunc)
+
+
+def test_evaluator_masks_finished_episodes_and_guards_nan():
+    env = CountingEnv()
+    seen = []
+
+    def act(state, obs, key, sampling):
+        seen.append(obs.shape)
+        return jnp.where(jnp.isfinite(obs[:, :1]), 0.5, jnp.nan)  # reward 1.5 per live step
+
+    evaluate = jax.jit(make_evaluator(env, act, None, episodes=32, record_xy=True))
+    out = jax.device_get(evaluate({}, jax.random.PRNGKey(0)))
+    ids = out["goal"][:, 0].astype(int)
+    assert {3, 4, 5} <= set(ids.tolist()) and seen == [(32, 2)]
+    lengths = np.minimum(ids + 2, env.episode_length)
+    lengths[ids == 3] = 2  # blew up on its 2nd step
+    np.testing.assert_array_equal(out["lengths"], lengths)
+    expected = 1.5 * lengths
+    expected[ids == 3] = 1.5  # the blown-up step's reward is dropped
+    np.testing.assert_allclose(out["returns"], expected)
+    np.testing.assert_array_equal(out["blown_up"], ids == 3)
+    # Finished episodes are frozen: the last recorded position is the one at their end.
+    assert out["xy"].shape == (32, 6, 2)
+    ok = ids != 3
+    np.testing.assert_array_equal(out["xy"][ok, -1, 0], lengths[ok])
+    np.testing.assert_array_equal(out["xy"][ids == 3, -1, 0], 1)  # frozen before the NaN step
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("eval")
+    data = write_tiny_dataset(root / "hopper-tiny.hdf5")
+    a = train(tiny_config(data, root / "a", num_seeds=2))
+    b = train(tiny_config(data, root / "b", seed=5))
+    return root, a, b
+
+
+def test_batched_checkpoint_evaluation_reproduces_training_scores(runs, tmp_path):
+    root, a, b = runs
+    out = tmp_path / "ev"
+    assert eval_cli.main([f"run={a}", f"run={b}", f"out={out}"]) == 0
+    report = json.loads((out / "results.json").read_text())
+    assert report["timing"]["programs"] == 1  # both runs' checkpoints in one program
+    for run, res in zip((a, b), report["runs"], strict=True):
+        trained = {r["step"]: r for r in read_metrics(run) if "eval/normalized_score" in r}
+        assert [c["step"] for c in res["checkpoints"]] == sorted(trained) == [20, 40]
+        for c in res["checkpoints"]:
+            t = trained[c["step"]]
+            assert c["mean"] == pytest.approx(t["eval/normalized_score"], rel=1e-5)
+            assert c["std"] == pytest.approx(t["eval/normalized_score_std"], rel=1e-4, abs=1e-6)
+        last = trained[40]
+        assert res["oms"] == pytest.approx(last["eval/oms"], rel=1e-5)
+        assert res["rat"] == pytest.approx(last["eval/rat"], rel=1e-5)
+    assert report["runs"][0]["seeds"] == 2 and report["runs"][1]["seeds"] == 1
+    text = (out / "table.md").read_text()
+    assert "| a | 20 |" in text and "| b | 40 |" in text and "OMS" in text
+    assert (out / "curves.png").stat().st_size > 0
+    # A chosen checkpoint, other episodes, and the out directory is never reused.
+    out2 = tmp_path / "ev2"
+    assert eval_cli.main([f"run={b}", "checkpoints=40", "seed=1", "episodes=6", f"out={out2}"]) == 0
+    r2 = json.loads((out2 / "results.json").read_text())["runs"][0]["checkpoints"]
+    assert [c["step"] for c in r2] == [40] and r2[0]["episodes"] == 6
+    assert eval_cli.main([f"run={b}", f"out={out2}"]) == 2
+
+
+def test_gymnasium_cross_check(runs, tmp_path):
+    _, a, _ = runs
+    out = tmp_path / "gym"
+    assert eval_cli.main([f"run={a}", "backend=gymnasium", "gym_episodes=4", f"out={out}"]) == 0
+    check = json.loads((out / "results.json").read_text())["gymnasium"][0]
+    assert check["step"] == 40 and np.isfinite(check["gym_mean"])
+    # Random-ish tiny policies on 20-step episodes: both sides score about 1.2 (alive bonus).
+    assert abs(check["difference"]) < 1.0
+    assert "Gymnasium" in (out / "table.md").read_text()
+
+
+def _cli(args, cwd):
+    return subprocess.run(
+        [sys.executable, "-m", "mjx_edp.eval", *args],
+        cwd=cwd,
+        env=dict(os.environ, JAX_PLATFORMS="cpu"),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_missing_and_corrupt_checkpoints_fail_cleanly(runs, tmp_path):
+    _, a, _ = runs
+    broken = tmp_path / "broken"
+    shutil.copytree(a, broken)
+    for f in (broken / "checkpoints" / "40" / "state").rglob("*"):
+        if f.is_file():
+            f.write_bytes(b"garbage")
+    empty = tmp_path / "empty"
+    shutil.copytree(a, empty, ignore=shutil.ignore_patterns("checkpoints"))
+    cases = [
+        ([f"run={tmp_path / 'nowhere'}"], "no such run directory"),
+        ([f"run={empty}"], "has no checkpoints"),
+        ([f"run={a}", "checkpoints=999"], "no checkpoint at step(s) [999]"),
+        ([f"run={broken}"], "damaged"),
+        ([f"run={a}", "episodes=zero"], "expected an integer"),
+        (["colour=red"], "unknown key"),
+    ]
+    for args, message in cases:
+        r = _cli([*args, f"out={tmp_path / 'out'}"], tmp_path)
+        assert r.returncode == 2, (args, r.stderr[-2000:])
+        assert "Traceback" not in r.stderr + r.stdout, args
+        assert message in r.stderr, (args, r.stderr[-2000:])
+        assert not (tmp_path / "out").exists()
+
+
+def test_ant_maze_trajectory_plot(tmp_path):
+    data = write_tiny_dataset(tmp_path / "ant.hdf5", env_name="ant_maze", episodes=4, horizon=10)
+    cfg = tiny_config(
+        data,
+        tmp_path / "ant",
+        env=dict(name="ant_maze", episode_length=10),
+        dataset="antmaze-umaze",
+        train=dict(steps=10),
+        eval=dict(every=10, episodes=3),
+    )
+    run = train(cfg)
+    out = tmp_path / "ev"
+    assert eval_cli.main([f"run={run}", f"out={out}"]) == 0
+    assert (out / "trajectories_ant.png").stat().st_size > 0
+    report = json.loads((out / "results.json").read_text())
+    assert report["runs"][0]["checkpoints"][0]["episodes"] == 3
