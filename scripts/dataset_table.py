@@ -118,6 +118,8 @@ def policy_rows() -> list[str]:
 
 
 def render() -> str:
+    from mjx_edp.data.generate import train_behaviour_command, train_controller_command
+
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     parts = [
         "# Datasets",
@@ -146,6 +148,20 @@ def render() -> str:
         "the stochastic (sampled) actions used for collection.",
         "",
         *policy_rows(),
+        "",
+        "## Training the policies (GPU)",
+        "",
+        "Run from the repository root on a GPU machine (`pip install -e .[cuda]`), then commit "
+        "`mjx_edp/data/generate/policies/` and rerun this script:",
+        "",
+        "```",
+        *[train_behaviour_command(env) for env in ("hopper", "walker2d", "halfcheetah")],
+        train_controller_command(),
+        *[
+            f"python -m mjx_edp.data.generate.antmaze_success {m}"
+            for m in ("umaze", "medium", "large")
+        ],
+        "```",
         "",
     ]
     return "\n".join(parts)

@@ -91,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     p_gen.add_argument("name", choices=list(registry.DATASETS), metavar="NAME")
     p_gen.add_argument("--transitions", type=int, default=None, help="fewer than D4RL's size")
     p_gen.add_argument("--seed", type=int, default=None)
+    p_gen.add_argument("--num-envs", type=int, default=None, help="parallel envs (lanes)")
+    p_gen.add_argument("--backend", choices=("mjx", "c"), default=None, help="default: c on CPU")
     args = parser.parse_args(argv)
     try:
         if args.command == "info":
@@ -98,7 +100,12 @@ def main(argv: list[str] | None = None) -> int:
         else:
             options = {
                 k: v
-                for k, v in (("transitions", args.transitions), ("seed", args.seed))
+                for k, v in (
+                    ("transitions", args.transitions),
+                    ("seed", args.seed),
+                    ("num_envs", args.num_envs),
+                    ("backend", args.backend),
+                )
                 if v is not None
             }
             print(registry.generate_dataset(args.name, **options))

@@ -61,6 +61,12 @@ def default_backend() -> str:
     return "c" if jax.default_backend() == "cpu" else "mjx"
 
 
+def default_num_envs(backend: str) -> int:
+    """Parallel lanes: 64 is the CPU sweet spot (SPEC §4); an accelerator wants thousands, but
+    each lane's unfinished last episode is dropped, so more lanes also waste more steps."""
+    return 64 if backend == "c" else 1024
+
+
 def device_name() -> str:
     import jax
 
@@ -321,7 +327,7 @@ def generate_arrays(
     *,
     transitions: int | None = None,
     seed: int = 0,
-    num_envs: int = 64,
+    num_envs: int | None = None,
     backend: str | None = None,
     progress: bool = True,
     env_overrides: dict[str, Any] | None = None,
@@ -334,6 +340,7 @@ def generate_arrays(
     env_name, quality = quality_of(spec.name)
     n = int(transitions or default_size(spec.name))
     backend = backend or default_backend()
+    num_envs = int(num_envs or default_num_envs(backend))
     overrides = dict(env_overrides or {})
     t0 = time.perf_counter()
     if env_name == "ant_maze":
