@@ -81,3 +81,43 @@ def test_cli_bad_input_one_line_no_traceback(dataset, tmp_path, args, message):
     assert "Traceback" not in r.stderr + r.stdout
     assert message in r.stderr, r.stderr[-2000:]
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_cli_sigkill_then_same_command_resumes_to_equal_metrics(dataset, tmp_path):
+    """A real kill -9 in the middle of a run; the same command again finishes it, and the metrics
+    equal an uninterrupted run's (timings aside)."""
+    import signal
+    import time
+
+    from test_train_support import without_timing
+
+    from mjx_edp.train.sinks import read_metrics
+
+    args = [*TINY, f"dataset_path={dataset}", "train.steps=1000", "eval.every=40"]
+    ref = _run([*args, "run_dir=ref"], tmp_path)
+    assert ref.returncode == 0, ref.stderr[-2000:]
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mjx_edp.train", *args, "run_dir=killed"],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline and not (tmp_path / "killed/checkpoints/40").is_dir():
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    steps = sorted(
+        int(p.name) for p in (tmp_path / "killed/checkpoints").iterdir() if p.name.isdigit()
+    )
+    assert steps and steps[-1] < 1000, steps  # killed in the middle
+    again = _run([*args, "run_dir=killed"], tmp_path)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert without_timing(read_metrics(tmp_path / "killed")) == without_timing(
+        read_metrics(tmp_path / "ref")
+    )
