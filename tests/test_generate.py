@@ -92,8 +92,10 @@ def test_resimulating_from_recorded_state_reproduces_the_step(hopper):
         resim(data["infos/qpos"][rows], data["infos/qvel"][rows], data["actions"][rows])
     )
     np.testing.assert_allclose(obs, data["observations"][rows], atol=1e-5)
-    np.testing.assert_allclose(nobs, data["next_observations"][rows], atol=2e-3)
-    np.testing.assert_allclose(rew, data["rewards"][rows], atol=2e-2)
+    # Exact for hopper. (walker2d / halfcheetah differ by up to ~0.3 in a velocity after some
+    # contact steps: the solver's warm start is physics state that (qpos, qvel) do not carry.)
+    np.testing.assert_allclose(nobs, data["next_observations"][rows], atol=1e-5)
+    np.testing.assert_allclose(rew, data["rewards"][rows], atol=1e-4)
     np.testing.assert_array_equal(done > 0, data["terminals"][rows])
 
 
@@ -135,7 +137,8 @@ def test_cli_generate(tmp_path, monkeypatch):
     assert main(["generate", "halfcheetah-random", "--transitions", "1200", "--seed", "2"]) == 0
     data = registry.load_flat("halfcheetah-random").data
     assert data.size == 1200 and data.metadata["generator/seed"] == 2
-    assert not data.terminals.any() and data.timeouts.sum() == 1  # one 1000-step episode
+    assert not data.terminals.any()
+    np.testing.assert_array_equal(np.flatnonzero(data.timeouts), [999])  # the 1000th step
 
 
 def test_missing_policy_message(tmp_path, monkeypatch, capsys):
