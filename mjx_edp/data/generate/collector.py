@@ -8,7 +8,9 @@ collector adds a fresh auto-reset. `policy_fn(params, inputs, key) -> action` ac
 
 Recorded per step, D4RL's keys: `observations`, `actions`, `rewards`, `terminals`, `timeouts`,
 `next_observations`, `infos/qpos`, `infos/qvel` (the state *before* the step), and `infos/goal`
-when the state carries a goal. Episode rules:
+when the state carries a goal. (As in D4RL, (qpos, qvel) is not all of the simulator state: the
+contact solver's warm start is not stored, so re-simulating a step from them is exact for hopper
+but can differ slightly after contacts in walker2d / halfcheetah.) Episode rules:
 - `timeouts[t]` is set at the `episode_length`-th step of an episode and wins over `terminals`
   (D4RL's collectors set terminal = done and not timeout);
 - `terminals[t]` only where the MDP truly terminated;

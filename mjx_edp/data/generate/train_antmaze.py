@@ -142,6 +142,8 @@ def main(argv=None) -> int:
         )
     prov = train(args)
     print(json.dumps({"steps": prov["steps"], "success_rate": prov["success_rate"]}))
+    low = {m: r for m, r in prov["success_rate"].items() if r < 0.8}
+    print("TARGET MISSED (< 80%): " + json.dumps(low) if low else "target met: >= 80% per maze")
     return 0
 
 

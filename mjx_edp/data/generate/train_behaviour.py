@@ -210,7 +210,13 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--steps", type=int, required=True, help="environment steps of SAC")
     p.add_argument("--out", default="mjx_edp/data/generate/policies")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--snapshots", type=int, default=40, help="checkpoints (evals) during training")
+    p.add_argument(
+        "--snapshots",
+        type=int,
+        default=100,
+        help="checkpoints (evals) during training; the replay buffer is rebuilt from those "
+        "before medium, so keep them dense",
+    )
     p.add_argument("--num-envs", type=int, default=128)
     p.add_argument("--batch-size", type=int, default=512)
     p.add_argument("--grad-updates-per-step", type=int, default=64)
@@ -236,6 +242,15 @@ def main(argv=None) -> int:
     for r in summary["snapshots"]:
         print(json.dumps({k: r[k] for k in ("step", "return_mean", "normalized", "episodes")}))
     print(f"wrote {args.out}/{args.env}-{{expert,medium}}.npz, {args.env}-replay/, manifests")
+    expert = summary["snapshots"][-1]["normalized"]
+    medium = summary["snapshots"][summary["medium_index"]]["normalized"]
+    replay = summary["medium_index"] + 1
+    ok = expert >= 90 and MEDIUM_RANGE[0] <= medium <= MEDIUM_RANGE[1]
+    print(
+        f"{'targets met' if ok else 'TARGETS MISSED'}: expert {expert:.1f} (>= 90), "
+        f"medium {medium:.1f} ({MEDIUM_RANGE[0]:.0f}-{MEDIUM_RANGE[1]:.0f}), "
+        f"{replay} snapshot(s) for medium-replay"
+    )
     return 0
 
 
