@@ -3,6 +3,7 @@ a non-finite loss keeping the last good checkpoint, the run-directory rule, conf
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -59,7 +60,7 @@ def test_run_directory_contents(full_run):
     assert info["sessions"][0]["compile_s"]["train_chunk"] > 0
     assert info["sessions"][0]["eval_backend"] == "c"
     saved = RunConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
-    assert saved == cfg.resolve()
+    assert saved == dataclasses.replace(cfg.resolve(), dataset="hopper-tiny")  # file's name
     assert ck.Checkpointer(run_dir, read_only=True).steps() == [20, 40]
 
 

@@ -5,7 +5,8 @@ fields; `RunConfig.from_dict` turns the composed tree into these dataclasses and
 rejects bad values with one `ConfigError` naming the key, the value and the valid choices.
 
 Defaults that depend on other keys are resolved here, once (`resolve`):
-- `dataset`: `antmaze-umaze` for ant_maze, `<env>-medium` for the runners;
+- `dataset`: `antmaze-umaze` for ant_maze, `<env>-medium` for the runners; with `dataset_path`
+  and no `dataset`, the label comes from the file (its metadata's name, else its file name);
 - `algo.name: auto`: `edp_iql` for ant_maze, `edp_td3` for locomotion (the paper's choices);
 - `sampling.method: auto`: the agent's own evaluation sampler (DPM-Solver for EDP, DDPM for
   Diffusion-QL), with EAS over `sampling.num_candidates` (50, Alg. 2);
@@ -104,7 +105,7 @@ class RunConfig:
         """Fill the defaults that depend on other keys and validate; idempotent."""
         self.validate_basic()
         dataset = self.dataset
-        if dataset is None:
+        if dataset is None and self.dataset_path is None:
             dataset = "antmaze-umaze" if self.env.name == "ant_maze" else f"{self.env.name}-medium"
         algo = self.algo
         if algo.name == "auto":
@@ -170,7 +171,7 @@ class RunConfig:
             raise ConfigError(
                 f"train.steps={self.train.steps} must be a multiple of train.chunk={self.train.chunk}"
             )
-        spec = data_registry.dataset_spec(self.dataset)
+        spec = data_registry.dataset_spec(self.dataset) if self.dataset else None
         if spec is None and self.dataset_path is None:
             raise ConfigError(
                 f"unknown dataset {self.dataset!r}; valid: {', '.join(data_registry.DATASETS)}"

@@ -22,11 +22,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_edp.data import dataset as ds
+from mjx_edp.data import registry as data_registry
 from mjx_edp.eval import metrics as em
 from mjx_edp.eval.evaluator import make_evaluator
 from mjx_edp.train import rundir, runinfo
 from mjx_edp.train.checkpoint import Checkpointer
-from mjx_edp.train.config import RunConfig
+from mjx_edp.train.config import ConfigError, RunConfig
 from mjx_edp.train.program import eval_key, make_train
 from mjx_edp.train.setup import build_agent, build_env, eval_sampling, load_dataset, obs_stats
 from mjx_edp.train.sinks import MetricSink
@@ -54,11 +55,16 @@ def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> P
     """Run (or resume) training for a config; returns the run directory. `on_chunk(step)` is
     called after every chunk's metrics are written (tests use it to interrupt a run)."""
     cfg = cfg.resolve()
-    run_dir, resuming = rundir.choose(cfg)
     agent = build_agent(cfg)
-    env = build_env(cfg)
-    obs_dim, act_dim = int(env.observation_size), int(env.action_size)
-    transitions = load_dataset(cfg, obs_dim, act_dim)  # errors before the directory is touched
+    shapes = data_registry.ENVS[cfg.env.name]
+    obs_dim, act_dim = shapes.obs_dim, shapes.act_dim
+    transitions, label = load_dataset(cfg, obs_dim, act_dim)  # fails before any file is touched
+    if cfg.dataset is None:
+        cfg = dataclasses.replace(cfg, dataset=label)
+    env = build_env(cfg)  # after the label: an ant-maze file names its maze
+    if (int(env.observation_size), int(env.action_size)) != (obs_dim, act_dim):
+        raise ConfigError(f"env {cfg.env.name} has shapes {env.observation_size}/{env.action_size}")
+    run_dir, resuming = rundir.choose(cfg)
     mean, std = obs_stats(transitions)
     sampling = eval_sampling(cfg, agent)
 

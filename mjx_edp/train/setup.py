@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from pathlib import Path
 
 import numpy as np
 
 from mjx_edp.agents.registry import Agent, make_agent
 from mjx_edp.data import dataset as ds
 from mjx_edp.data import registry as data_registry
+from mjx_edp.data.d4rl import qlearning_transitions
 from mjx_edp.data.errors import DatasetError
 from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.envs.registry import make as make_env
@@ -66,9 +68,12 @@ def build_env(cfg: RunConfig, backend: str | None = None):
 
 
 def load_dataset(cfg: RunConfig, obs_dim: int, act_dim: int):
-    """Numpy transitions of `dataset_path` (or the named dataset), checked against the env."""
+    """Numpy transitions of `dataset_path` (or the named dataset), checked against the env, and
+    the dataset's name (from the request, the file's metadata, or its file name)."""
     source = cfg.dataset_path or cfg.dataset
-    transitions = data_registry.load_transitions(source, generate=cfg.dataset_path is None)
+    loaded = data_registry.load_flat(source, generate=cfg.dataset_path is None)
+    transitions = qlearning_transitions(loaded.data)
+    label = loaded.spec.name if loaded.spec else Path(str(source)).stem
     got = (int(transitions.obs.shape[-1]), int(transitions.action.shape[-1]))
     if got != (obs_dim, act_dim):
         raise DatasetError(
@@ -82,7 +87,7 @@ def load_dataset(cfg: RunConfig, obs_dim: int, act_dim: int):
         raise DatasetError(source, None, "has no transitions")
     transitions = ds.prepare_for_training(transitions)
     log.info("dataset %s: %d transitions", source, transitions.obs.shape[0])
-    return transitions
+    return transitions, label
 
 
 def obs_stats(transitions) -> tuple[np.ndarray, np.ndarray]:

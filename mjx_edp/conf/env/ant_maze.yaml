@@ -1,5 +1,4 @@
 # @package _global_
 env:
   name: ant_maze
-dataset: antmaze-umaze
-# the maze follows the dataset: dataset=antmaze-large-play
+# dataset: null -> antmaze-umaze; the maze follows the dataset (dataset=antmaze-large-play)

@@ -1,4 +1,4 @@
 # @package _global_
 env:
   name: halfcheetah
-dataset: halfcheetah-medium
+# dataset: null -> halfcheetah-medium, or the name of the file given as dataset_path

@@ -1,4 +1,4 @@
 # @package _global_
 env:
   name: hopper
-dataset: hopper-medium
+# dataset: null -> hopper-medium, or the name of the file given as dataset_path

@@ -1,4 +1,4 @@
 # @package _global_
 env:
   name: walker2d
-dataset: walker2d-medium
+# dataset: null -> walker2d-medium, or the name of the file given as dataset_path
