@@ -361,3 +361,29 @@ def test_train_antmaze_tiny_then_success(tmp_path):
     params, _ = policy.load_policy(tmp_path / "antmaze-controller.npz")
     rate = antmaze_success.measure("umaze", params, episodes=4, backend="c")
     assert 0.0 <= rate <= 1.0
+
+
+def test_dataset_table(tmp_path, monkeypatch):
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "dataset_table.py"
+    spec = importlib.util.spec_from_file_location("dataset_table", script)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    monkeypatch.setenv("MJX_EDP_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.setenv("MJX_EDP_POLICY_DIR", str(tmp_path / "policies"))
+    monkeypatch.setenv("D4RL_DATASET_DIR", str(tmp_path / "d4rl"))
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    gen.generate_dataset("halfcheetah-random", transitions=2000, progress=False)
+    out = tmp_path / "datasets.md"
+    assert table.main(["--out", str(out)]) == 0
+    text = out.read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| halfcheetah-random |"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[1] == "2000" and cells[2] == "2" and cells[5] == "generated"
+    mean_return = float(cells[3].split("±")[0])
+    assert abs(float(cells[4]) - scores_mod.normalized_score("halfcheetah", mean_return)) < 0.1
+    assert "| hopper-medium | not generated (needs policy hopper-medium.npz)" in text
+    assert "needs policy antmaze-controller.npz" in text
+    assert "train_behaviour walker2d --steps" in text
