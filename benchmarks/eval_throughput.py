@@ -41,6 +41,7 @@ def parse_args(argv=None):
     p.add_argument("--backend", default="auto", choices=["auto", "mjx", "c"])
     p.add_argument("--candidates", type=int, default=50)
     p.add_argument("--nfe", type=int, default=15)
+    p.add_argument("--policy-block", type=int, default=None, help="default: 25 on CPU, all on GPU")
     p.add_argument("--sequential-steps", type=int, default=300)
     p.add_argument("--repeats", type=int, default=2, help="timed runs per size (best kept)")
     p.add_argument("--run", default=None, help="a training run dir: use its latest checkpoint")
@@ -89,7 +90,8 @@ def main(argv=None):
 
     rows = []
     for n in [int(x) for x in args.episodes.split(",")]:
-        evaluate = jax.jit(make_evaluator(env, agent.act, sampling, n))
+        block = args.policy_block or (25 if on_cpu else None)
+        evaluate = jax.jit(make_evaluator(env, agent.act, sampling, n, policy_block=block))
         t = time.perf_counter()
         fn = evaluate.lower(state, jax.random.PRNGKey(0)).compile()
         compile_s = time.perf_counter() - t

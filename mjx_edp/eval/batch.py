@@ -89,7 +89,11 @@ def evaluate_runs(
         agent = build_agent(cfg)
         env = build_env(cfg, backend=backend)
         sampling = eval_sampling(cfg, agent)
-        evaluate = jax.vmap(make_evaluator(env, agent.act, sampling, episodes, record_xy))
+        evaluate = jax.vmap(
+            make_evaluator(
+                env, agent.act, sampling, episodes, record_xy, policy_block=cfg.eval.policy_block
+            )
+        )
         # (ckpts, seeds, ...) of every run of the group, flattened to one policy axis
         flat = [jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), runs[i].states) for i in idx]
         sizes = [jax.tree.leaves(f)[0].shape[0] for f in flat]

@@ -8,6 +8,10 @@ masked (its reward no longer counts, its state is frozen, the policy sees zeros)
 sampling)`: for EDP that is the DPM-Solver (15 NFE) with energy-based selection among
 `sampling.num_candidates` samples (Alg. 2).
 
+`policy_block`: the policy is applied to blocks of that many episodes in turn (`lax.map`) instead
+of all at once. On CPU this keeps EAS's candidates x episodes rows in cache (25 episodes x 50
+candidates: ~27% faster per step than 500 at once, measured); on accelerators leave it None.
+
 NaN guard: a step whose observation or reward is not finite (a simulator blow-up) ends that
 episode; its reward is dropped and it is counted in `blown_up`.
 """
@@ -32,17 +36,35 @@ def _select(mask: jax.Array, new, old):
     return jax.tree.map(pick, new, old)
 
 
+def _blocked(act_fn: Callable, sampling, episodes: int, block: int | None) -> Callable:
+    if block is None or block >= episodes:
+        return lambda state, obs, key: act_fn(state, obs, key, sampling)
+    n_blocks = -(-episodes // block)
+    pad = n_blocks * block - episodes
+
+    def policy(state, obs, key):
+        padded = jnp.concatenate([obs, jnp.zeros((pad,) + obs.shape[1:], obs.dtype)])
+        blocks = padded.reshape((n_blocks, block) + obs.shape[1:])
+        keys = jax.random.split(key, n_blocks)
+        a = jax.lax.map(lambda x: act_fn(state, x[0], x[1], sampling), (blocks, keys))
+        return a.reshape((n_blocks * block,) + a.shape[2:])[:episodes]
+
+    return policy
+
+
 def make_evaluator(
     env,
     act_fn: Callable,
     sampling: SamplingConfig | None,
     episodes: int,
     record_xy: bool = False,
+    policy_block: int | None = None,
 ) -> Callable:
     """`evaluate(agent_state, key) -> dict` of per-episode arrays (see module doc)."""
     horizon = int(env.episode_length)
     reset = jax.vmap(env.reset)
     step = jax.vmap(env.step)
+    policy = _blocked(act_fn, sampling, episodes, policy_block)
 
     def evaluate(agent_state, key: jax.Array) -> dict[str, jax.Array]:
         k_reset, k_act = jax.random.split(key)
@@ -53,7 +75,7 @@ def make_evaluator(
         def body(carry, k):
             s, ret, alive, length, blown = carry
             obs = jnp.where(alive[:, None], s.obs, 0.0)
-            a = act_fn(agent_state, obs, k, sampling)
+            a = policy(agent_state, obs, k)
             a = jnp.where(alive[:, None], jnp.clip(a, -1.0, 1.0), 0.0)
             ns = step(s, a)
             finite = jnp.isfinite(ns.obs).all(-1) & jnp.isfinite(ns.reward)

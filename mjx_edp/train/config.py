@@ -58,6 +58,7 @@ class EvalSection:
     episodes: int = 100
     backend: str = "auto"  # "auto" | "mjx" | "c"
     at_start: bool = False  # also evaluate the untrained policy at step 0
+    policy_block: int | None = None  # episodes per policy call; None -> 25 on CPU, all on GPU
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +117,9 @@ class RunConfig:
         ev = self.eval
         if ev.backend == "auto":
             ev = dataclasses.replace(ev, backend="c" if jax.default_backend() == "cpu" else "mjx")
+        if ev.policy_block is None:
+            block = 25 if jax.default_backend() == "cpu" else ev.episodes
+            ev = dataclasses.replace(ev, policy_block=block)
         out = dataclasses.replace(self, dataset=dataset, algo=algo, eval=ev)
         out.validate_resolved()
         return out
@@ -142,6 +146,7 @@ class RunConfig:
             ("algo.batch_size", self.algo.batch_size),
             ("train.checkpoint_every", self.train.checkpoint_every),
             ("train.keep_checkpoints", self.train.keep_checkpoints),
+            ("eval.policy_block", self.eval.policy_block),
         ):
             if value is not None:
                 _positive(key, value)
@@ -191,9 +196,11 @@ class RunConfig:
 
     def identity(self) -> dict[str, Any]:
         """What must match for a run directory to be resumed by this config: everything but the
-        length of the run and where and how it is shown."""
+        length of the run, the machine-dependent evaluation settings, and how it is shown."""
         d = self.to_dict()
         d["train"].pop("steps")
+        d["eval"].pop("backend")  # how evaluation runs (C on CPU, MJX on GPU), not what it is
+        d["eval"].pop("policy_block")
         for key in ("run_dir", "runs_root", "name", "progress"):
             d.pop(key)
         return d

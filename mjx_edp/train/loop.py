@@ -89,7 +89,12 @@ def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> P
         log.info("resuming %s from step %d", run_dir, resume_step)
     sink = MetricSink(run_dir, resume_step=resume_step if resuming else None)
 
-    evaluate = jax.vmap(make_evaluator(env, agent.act, sampling, cfg.eval.episodes), in_axes=(0, 0))
+    evaluate = jax.vmap(
+        make_evaluator(
+            env, agent.act, sampling, cfg.eval.episodes, policy_block=cfg.eval.policy_block
+        ),
+        in_axes=(0, 0),
+    )
     chunk_fn, t_chunk = _timed_compile(train_chunk, ts, data)
     eval_fn, t_eval = _timed_compile(evaluate, ts.agent, eval_key(cfg, 0))
     session = {
