@@ -183,3 +183,56 @@ def test_dataset_not_fitting_env(tmp_path):
     with pytest.raises(DatasetError, match="width 17/6.*'hopper' has 11/3"):
         train(tiny_config(walker, tmp_path / "run"))
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize(
+    "overrides, env, dataset, algo",
+    [
+        (["env=hopper"], "hopper", "hopper-medium", "edp_td3"),
+        (["env=ant_maze"], "ant_maze", "antmaze-umaze", "edp_iql"),
+        (
+            ["env=ant_maze", "dataset=antmaze-large-play", "algo=edp_crr"],
+            "ant_maze",
+            "antmaze-large-play",
+            "edp_crr",
+        ),
+        (
+            ["env=walker2d", "dataset=walker2d-medium-replay"],
+            "walker2d",
+            "walker2d-medium-replay",
+            "edp_td3",
+        ),
+    ],
+)
+def test_hydra_composition_and_per_env_defaults(overrides, env, dataset, algo):
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from mjx_edp.conf import register_base
+
+    register_base()
+    with initialize_config_module("mjx_edp.conf", version_base=None):
+        tree = OmegaConf.to_container(
+            compose("config", [*overrides, "sampling.num_candidates=8", "algo.hidden=[64,64]"])
+        )
+    cfg = RunConfig.from_dict(tree).resolve()
+    assert (cfg.env.name, cfg.dataset, cfg.algo.name) == (env, dataset, algo)
+    assert cfg.sampling.num_candidates == 8 and cfg.algo.hidden == (64, 64)
+    assert cfg.eval.episodes >= 100 and cfg.eval.backend == "c"  # auto on CPU
+    assert cfg.maze == ("large" if "large" in dataset else "umaze" if env == "ant_maze" else None)
+
+
+@pytest.mark.slow
+def test_mjx_and_c_evaluation_agree(full_run, tmp_path):
+    """The same checkpoints evaluated with MJX physics and with MuJoCo C (same keys): the
+    episodes are the same up to float32 drift over 20 steps."""
+    from mjx_edp.eval import __main__ as eval_cli
+
+    _, run_dir = full_run
+    scores = {}
+    for backend in ("c", "mjx"):
+        out = tmp_path / backend
+        assert eval_cli.main([f"run={run_dir}", f"backend={backend}", f"out={out}"]) == 0
+        report = json.loads((out / "results.json").read_text())
+        scores[backend] = [c["mean"] for c in report["runs"][0]["checkpoints"]]
+    np.testing.assert_allclose(scores["mjx"], scores["c"], atol=0.05)
