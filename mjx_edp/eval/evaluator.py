@@ -1,9 +1,10 @@
 """Batched policy evaluation as one compiled program (SPEC §1.5-1.6; the Brax evaluator's shape).
 
 `make_evaluator(env, act_fn, sampling, episodes)` returns a pure `evaluate(agent_state, key)`:
-all `episodes` start from fresh random resets and roll out together for the env's full episode
-length in one fixed-length `lax.scan`; an episode that terminated, timed out or blew up is
-masked (its reward no longer counts, its state is frozen, the policy sees zeros). The caller
+all `episodes` start from fresh random resets and roll out together, up to the env's full
+episode length, in one `lax.while_loop` that stops once every episode has ended; an episode that
+terminated, timed out or blew up is masked (its reward no longer counts, its state is frozen, the
+policy sees zeros). The caller
 `vmap`s it over seeds or over stacked checkpoints. Actions come from `act_fn(state, obs, key,
 sampling)`: for EDP that is the DPM-Solver (15 NFE) with energy-based selection among
 `sampling.num_candidates` samples (Alg. 2).
@@ -70,12 +71,18 @@ def make_evaluator(
         k_reset, k_act = jax.random.split(key)
         state = reset(jax.random.split(k_reset, episodes))
         zeros = jnp.zeros((episodes,), jnp.float32)
-        carry0 = (state, zeros, jnp.ones((episodes,), bool), zeros, jnp.zeros((episodes,), bool))
+        xy0 = jnp.zeros((horizon, episodes, 2), jnp.float32) if record_xy else None
+        alive0 = jnp.ones((episodes,), bool)
+        carry0 = (jnp.zeros((), jnp.int32), state, zeros, alive0, zeros, ~alive0, xy0)
 
-        def body(carry, k):
-            s, ret, alive, length, blown = carry
+        def cond(carry):
+            t, alive = carry[0], carry[3]
+            return (t < horizon) & jnp.any(alive)
+
+        def body(carry):
+            t, s, ret, alive, length, blown, xy = carry
             obs = jnp.where(alive[:, None], s.obs, 0.0)
-            a = policy(agent_state, obs, k)
+            a = policy(agent_state, obs, jax.random.fold_in(k_act, t))
             a = jnp.where(alive[:, None], jnp.clip(a, -1.0, 1.0), 0.0)
             ns = step(s, a)
             finite = jnp.isfinite(ns.obs).all(-1) & jnp.isfinite(ns.reward)
@@ -84,17 +91,21 @@ def make_evaluator(
             blown = blown | (alive & ~finite)
             ended = (ns.done > 0) | (ns.truncation > 0) | ~finite
             s = _select(alive & finite, ns, s)
-            out = s.data.qpos[:, :2] if record_xy else None
-            return (s, ret, alive & ~ended, length, blown), out
+            if record_xy:
+                xy = xy.at[t].set(s.data.qpos[:, :2].astype(jnp.float32))
+            return (t + 1, s, ret, alive & ~ended, length, blown, xy)
 
-        (s, ret, alive, length, blown), xy = jax.lax.scan(
-            body, carry0, jax.random.split(k_act, horizon)
-        )
+        # A while loop, not a fixed-length scan: it stops once every episode has ended, so
+        # falling hoppers and ant-maze goal hits do not pay for the rest of the horizon.
+        t, s, ret, alive, length, blown, xy = jax.lax.while_loop(cond, body, carry0)
         result = {"returns": ret, "lengths": length, "blown_up": blown}
         if "goal" in state.info:
             result["goal"] = state.info["goal"]
             result["success"] = ret > 0
         if record_xy:
+            # Steps after the loop stopped repeat the final position (episodes are frozen).
+            last = s.data.qpos[:, :2].astype(jnp.float32)
+            xy = jnp.where((jnp.arange(horizon) < t)[:, None, None], xy, last[None])
             result["xy"] = jnp.swapaxes(xy, 0, 1)  # (episodes, T, 2)
         return result
 
