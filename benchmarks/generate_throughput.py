@@ -98,7 +98,7 @@ def main(argv=None) -> int:
         print(
             f"  {r['env']:>9s} {r['case']:>7s} [{r['backend']}, batch {r['num_envs']}]: "
             f"{r['transitions_per_s']:>9.0f} transitions/s -> 1M in "
-            f"{r['minutes_per_1M_extrapolated']:.2f} min (extrapolated from {r['transitions']})"
+            f"{r['minutes_per_1M_extrapolated']:.2f} min ({'measured' if r['transitions'] >= 1_000_000 else 'extrapolated'} from {r['transitions']})"
         )
     if args.out:
         with open(args.out, "w") as f:
