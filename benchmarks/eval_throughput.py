@@ -72,6 +72,17 @@ def main(argv=None):
     print(f"device: {device}; env {env_name}, physics backend {backend}, horizon {horizon}")
     print(f"policy: EAS-{args.candidates} over DPM-Solver {args.nfe} NFE, hidden 3x256")
 
+    # Policy FLOPs per env step (XLA's count for one observation): both ways do the same
+    # arithmetic per step, so on a compute-bound CPU the ratio is bounded by achieved FLOP/s.
+    one = jax.jit(lambda s, o, k: agent.act(s, o, k, sampling))
+    cost = one.lower(
+        state, np.zeros((1, probe.observation_size), np.float32), jax.random.PRNGKey(0)
+    )
+    cost = cost.compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    flops = float(cost.get("flops", float("nan"))) if cost else float("nan")
+    print(f"policy: {flops / 1e9:.3f} GFLOP per env step (XLA cost analysis)")
+
     # The authors' way: one env, Python loop, a jitted per-step policy call.
     seq = gym_rollouts(
         env_name,
@@ -85,7 +96,7 @@ def main(argv=None):
     seq_rate = seq["env_steps"] / seq["seconds"]
     print(
         f"sequential gymnasium loop: {seq['env_steps']} steps in {seq['seconds']:.2f} s "
-        f"= {seq_rate:.1f} env-steps/s"
+        f"= {seq_rate:.1f} env-steps/s ({seq_rate * flops / 1e9:.0f} GFLOP/s)"
     )
 
     rows = []
@@ -116,7 +127,8 @@ def main(argv=None):
         )
         print(
             f"batched {n:5d} episodes: {best[0]:8.0f} live env-steps in {best[1]:7.2f} s = "
-            f"{rate:9.1f} env-steps/s  ({rate / seq_rate:6.1f}x sequential; compile {compile_s:.1f} s)"
+            f"{rate:9.1f} env-steps/s  ({rate / seq_rate:6.1f}x sequential, "
+            f"{rate * flops / 1e9:.0f} GFLOP/s; compile {compile_s:.1f} s)"
         )
         if not on_cpu or horizon >= 1000:
             print(

@@ -42,6 +42,7 @@ class Checkpointer:
             max_to_keep=keep,
             create=not read_only,
             read_only=read_only,
+            cleanup_tmp_directories=not read_only,  # leftovers of a save cut by a kill
             enable_async_checkpointing=False,
         )
         self._mngr = ocp.CheckpointManager(self.directory, options=options)
