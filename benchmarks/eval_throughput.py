@@ -141,6 +141,7 @@ def main(argv=None):
         backend=backend,
         horizon=horizon,
         candidates=args.candidates,
+        policy_flops=flops,
         nfe=args.nfe,
         jax=jax.__version__,
         sequential=dict(

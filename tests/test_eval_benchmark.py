@@ -1,0 +1,24 @@
+"""benchmarks/eval_throughput.py runs end to end on a tiny size and reports both ways."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+
+def test_eval_throughput_benchmark_smoke(tmp_path):
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "eval_throughput.py"
+    spec = importlib.util.spec_from_file_location("eval_throughput", script)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "bench.json"
+    args = ["--episodes", "3,6", "--horizon", "3", "--candidates", "2", "--nfe", "3"]
+    args += ["--sequential-steps", "5", "--repeats", "1", "--out", str(out)]
+    result = bench.main(args)
+    assert json.loads(out.read_text()) == json.loads(json.dumps(result))
+    assert [r["episodes"] for r in result["batched"]] == [3, 6]
+    assert result["sequential"]["env_steps"] == 5 and result["policy_flops"] > 0
+    for row in result["batched"]:
+        assert 0 < row["env_steps"] <= row["episodes"] * 3
+        assert row["env_steps_per_s"] > 0 and row["ratio_vs_sequential"] > 0
