@@ -130,7 +130,7 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):
     cfg = tiny_config(data, tmp_path / "run", train=dict(steps=20))
     train(cfg)
     write_tiny_dataset(data, reward_scale=1e37)  # same path, rewards whose squares overflow
-    with pytest.raises(TrainingDiverged, match="non-finite loss.*step 20"):
+    with pytest.raises(TrainingDiverged, match="non-finite loss.*last good checkpoint is step 20"):
         train(tiny_config(data, tmp_path / "run", train=dict(steps=40)))
     assert ck.Checkpointer(tmp_path / "run", read_only=True).steps() == [20]
     assert max(r["step"] for r in read_metrics(tmp_path / "run")) == 20

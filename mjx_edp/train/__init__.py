@@ -16,6 +16,10 @@ env.episode_length, sampling.{method,nfe,order,num_candidates,eas_temperature,po
 init_noise_scale}, run_dir / name / runs_root, progress. The paper-length run is
 `train.steps=2000000 eval.every=10000` (locomotion) or `train.steps=1000000` (ant-maze).
 
+Sweeps (`-m`): leave run_dir unset (every job gets a new directory under runs_root) or name
+the jobs from the swept keys, e.g. `name='hopper-s${seed}'`; one run_dir for all jobs would make
+the second job refuse the first job's directory.
+
 Run directories and resuming: see `rundir.py` (same run_dir/name + same config -> resume from the
 last checkpoint; a new run never reuses an old directory). Contents: config.json, metrics.jsonl,
 tensorboard/, learning_curve.png, run_info.json, checkpoints/<step>/ (orbax).

@@ -159,10 +159,15 @@ def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> P
             dt = time.perf_counter() - t
             if not bool(metrics.pop("finite")):
                 bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
+                last = ckpt.latest_step()
+                kept = (
+                    f"the last good checkpoint is step {last} in {ckpt.directory}"
+                    if last is not None
+                    else "no checkpoint had been written yet"
+                )
                 raise TrainingDiverged(
                     f"non-finite loss ({', '.join(bad)}) in the updates {step + 1}-"
-                    f"{step + cfg.train.chunk}; stopped. Last good checkpoint: step "
-                    f"{ckpt.latest_step()} in {ckpt.directory}"
+                    f"{step + cfg.train.chunk}; stopped, {kept}"
                 )
             ts = new_ts
             step = int(ts.step)
