@@ -191,7 +191,7 @@ def _main(args: EvalArgs) -> int:
         ],
     }
     if args.backend == "gymnasium":
-        text += "\n| run | step | batched (MJX env) | Gymnasium | difference | z | agree |\n|---|---|---|---|---|---|---|\n"
+        text += f"\n| run | step | batched (ours, {backend} physics) | Gymnasium | difference | z | agree |\n|---|---|---|---|---|---|---|\n"
         checks = []
         for r, res in zip(runs, results, strict=True):
             from mjx_edp.train.setup import build_agent, eval_sampling
