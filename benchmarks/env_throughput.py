@@ -161,7 +161,7 @@ def main(argv=None):
             rate, compile_s = mjx_rate(env, batch)
             row["mjx"][batch] = {"steps_per_s": rate, "compile_s": compile_s}
             print(
-                f"  MJX batch {batch:6d}: {rate:12,.0f} env-steps/s  ratio vs C 1-thread {rate / single:6.2f}"
+                f"  ours ({env.backend}) batch {batch:6d}: {rate:12,.0f} env-steps/s  ratio vs C 1-thread {rate / single:6.2f}"
                 f"  vs rollout {rate / multi:6.2f}   (compile {compile_s:.1f} s)"
             )
         best = max(row["mjx"].items(), key=lambda kv: kv[1]["steps_per_s"])

@@ -1,0 +1,136 @@
+"""Print the README's speed tables (markdown) from the benchmark JSON in benchmarks/results/.
+
+python scripts/speed_tables.py            # after running the benchmarks it reads
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+RESULTS = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "results")
+
+
+def _load(name):
+    path = os.path.join(RESULTS, name)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def env_table(r) -> list[str]:
+    out = [
+        f"Env throughput, `python benchmarks/env_throughput.py` ({r['device']}, {r['cpu_cores']} cores): "
+        "env-steps/s at the best batch size, and the ratio to native MuJoCo C on the same model.",
+        "",
+        "| env | backend | best batch | ours | C, 1 thread | ratio | C rollout, all cores | ratio |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for key, row in r["envs"].items():
+        backend = "c" if key.endswith("_c") else "mjx"
+        roll = next(v for k, v in row.items() if k.startswith("native_rollout"))
+        out.append(
+            f"| {key.removesuffix('_c')} | {backend} | {row['best_batch']} | {row['best_steps_per_s']:,.0f} | "
+            f"{row['native_1thread']:,.0f} | {row['ratio_vs_native_1thread']:.2f} | {roll:,.0f} | "
+            f"{row['ratio_vs_rollout']:.2f} |"
+        )
+    costs = r.get("ant_maze_large_cost_vs_bare")
+    if costs:
+        out += [
+            "",
+            "Ant-maze large vs the bare ant (MJX, cost per step): "
+            + ", ".join(f"batch {b}: {c:.2f}x" for b, c in costs.items())
+            + ".",
+        ]
+    return out
+
+
+def train_table(r) -> list[str]:
+    seeds = [
+        k
+        for k in next(iter(r["agents"].values()))
+        if k.startswith("it_per_s_") and k.endswith("seeds")
+    ]
+    out = [
+        f"Training update, `python benchmarks/train_step.py` ({r.get('device', '?')}): batch 256, "
+        f"locomotion shapes, updates fused in `lax.scan`; matmul roofline measured in the same run: "
+        f"{r['roofline_gflops_mlp_chain']:.0f} GFLOP/s.",
+        "",
+        "| agent | it/s | compile s | GFLOP/update | GFLOP/s | of roofline |"
+        + "".join(f" {s} |" for s in seeds),
+        "|---|---:|---:|---:|---:|---:|" + "---:|" * len(seeds),
+    ]
+    for label, a in r["agents"].items():
+        out.append(
+            f"| {label} | {a['it_per_s']:.1f} | {a['compile_s']:.1f} | {a['flops_per_update'] / 1e9:.2f} | "
+            f"{a['gflops']:.0f} | {100 * a['roofline_fraction']:.0f}% |"
+            + "".join(f" {a[s]:.1f} |" for s in seeds)
+        )
+    out += [
+        "",
+        "Ratios: "
+        + ", ".join(f"{k} = {v:.2f}" for k, v in r["ratios"].items())
+        + " (paper, on its GPU: EDP-TD3 / TD3+BC = 412/689 = 0.60).",
+    ]
+    return out
+
+
+def eval_table(r) -> list[str]:
+    seq = r["sequential"]["env_steps_per_s"]
+    out = [
+        f"Evaluation, `python benchmarks/eval_throughput.py` ({r['device']}, {r['env']}, physics backend "
+        f"{r['backend']}, EAS-{r['candidates']} over DPM-Solver-{r['nfe']}, {r['horizon']}-step horizon): "
+        f"env-steps/s vs the authors' way (one Gymnasium env, a jitted per-step policy call): {seq:,.0f}.",
+        "",
+        "| episodes | env-steps/s | vs sequential | compile s |",
+        "|---:|---:|---:|---:|",
+    ]
+    for b in r["batched"]:
+        out.append(
+            f"| {b['episodes']} | {b['env_steps_per_s']:,.0f} | {b['ratio_vs_sequential']:.2f} | {b['compile_s']:.1f} |"
+        )
+    return out
+
+
+def gen_table(r) -> list[str]:
+    out = [
+        f"Dataset generation, `python benchmarks/generate_throughput.py` ({r['device']}, {r['cpu_count']} cores):",
+        "",
+        "| case | transitions/s | minutes per 1M | measured on |",
+        "|---|---:|---:|---|",
+    ]
+    seen = set()
+    for run in r["runs"].get("transitions_1M", []) + r["runs"].get("transitions_100k", []):
+        key = (run["env"], run["case"])
+        if key in seen:
+            continue
+        seen.add(key)
+        how = f"{run['transitions']:,} transitions"
+        out.append(
+            f"| {run['env']} {run['case']} ({run['backend']}) | {run['transitions_per_s']:,.0f} | "
+            f"{run['minutes_per_1M_extrapolated']:.1f} | {how} |"
+        )
+    return out
+
+
+def main() -> int:
+    parts = []
+    for name, fn in (
+        ("env_throughput_cpu.json", env_table),
+        ("train_step_cpu.json", train_table),
+        ("eval_throughput_cpu.json", eval_table),
+        ("generate_throughput_cpu.json", gen_table),
+    ):
+        r = _load(name)
+        if r is None:
+            print(f"(missing {name})", file=sys.stderr)
+            continue
+        parts.append("\n".join(fn(r)))
+    print("\n\n".join(parts))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
