@@ -54,7 +54,7 @@ def train_table(r) -> list[str]:
         if k.startswith("it_per_s_") and k.endswith("seeds")
     ]
     out = [
-        f"Training update, `python benchmarks/train_step.py` ({r.get('device', '?')}): batch 256, "
+        f"Training update, `python benchmarks/train_step.py` ({r['device_kind']} ({r['platform']}), {r['cpu_count']} cores): batch 256, "
         f"locomotion shapes, updates fused in `lax.scan`; matmul roofline measured in the same run: "
         f"{r['roofline_gflops_mlp_chain']:.0f} GFLOP/s.",
         "",
