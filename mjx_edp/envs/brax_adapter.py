@@ -29,10 +29,12 @@ def install_jax_compat() -> None:
         return
 
     def device_put_replicated(x, devices):
-        # One stacked copy per device along a new leading axis, sharded across `devices`.
+        # One stacked copy per device along a new leading axis, sharded across `devices`. The
+        # mesh axis is named like Brax's pmap axis ("i"): under another name SAC's evaluator
+        # fails with "mesh should be the same across the entire program".
         devices = list(devices)
-        mesh = jax.sharding.Mesh(devices, ("d",))
-        spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("d"))
+        mesh = jax.sharding.Mesh(devices, ("i",))
+        spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("i"))
         return jax.tree.map(
             lambda leaf: jax.device_put(jnp.stack([jnp.asarray(leaf)] * len(devices)), spec), x
         )

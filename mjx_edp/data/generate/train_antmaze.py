@@ -28,7 +28,7 @@ from typing import Any
 import jax
 
 from mjx_edp.data.generate import antmaze, policy
-from mjx_edp.data.generate.train_behaviour import check_conversion, install_brax_replication
+from mjx_edp.data.generate.train_behaviour import check_conversion
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
@@ -38,7 +38,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     from mjx_edp.data.generate import CONTROLLER_STEM, antmaze_success, default_backend, device_name
     from mjx_edp.envs import brax_adapter
 
-    install_brax_replication()
+    brax_adapter.install_jax_compat()
     backend = args.backend or default_backend()
     config = antmaze.GoalReachConfig(episode_length=args.episode_length, backend=backend)
     env = antmaze.GoalReachEnv(config)

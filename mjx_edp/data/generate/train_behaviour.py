@@ -93,31 +93,12 @@ def _normalizer(tree):
     return tree
 
 
-def install_brax_replication() -> None:
-    """`jax.device_put_replicated` (removed in jax 0.10) for Brax's SAC/PPO, sharded over a
-    mesh axis named like Brax's pmap axis ('i'): with another axis name (the adapter's shim
-    uses 'd') SAC's evaluator fails with "mesh should be the same across the entire program"
-    when it mixes replicated arrays with pmap outputs."""
-
-    def device_put_replicated(x, devices):
-        devices = list(devices)
-        mesh = jax.sharding.Mesh(devices, ("i",))
-        spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("i"))
-
-        def put(leaf):
-            return jax.device_put(jax.numpy.stack([jax.numpy.asarray(leaf)] * len(devices)), spec)
-
-        return jax.tree.map(put, x)
-
-    jax.device_put_replicated = device_put_replicated
-
-
 def train(args: argparse.Namespace) -> dict[str, Any]:
     from mjx_edp import envs
     from mjx_edp.data.generate import default_backend, device_name
     from mjx_edp.envs import brax_adapter
 
-    install_brax_replication()
+    brax_adapter.install_jax_compat()
     backend = args.backend or default_backend()
     env = envs.make(args.env, backend=backend, time_limit=False)
     eval_env = envs.make(args.env, backend=backend)
