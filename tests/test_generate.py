@@ -313,7 +313,7 @@ def test_train_behaviour_tiny_then_generate(tmp_path, monkeypatch):
     out = tmp_path / "policies"
     argv = ["hopper", "--steps", "2000", "--out", str(out), "--snapshots", "2", "--num-envs", "4"]
     argv += ["--batch-size", "64", "--grad-updates-per-step", "1", "--min-replay", "200"]
-    argv += ["--eval-steps", "2000", "--eval-envs", "4", "--brax-eval-envs", "2"]
+    argv += ["--eval-steps", "2000", "--eval-envs", "4", "--brax-eval-envs", "2", "--eval-all"]
     assert train_behaviour.main(argv) == 0
     summary = json.loads((out / "hopper-training.json").read_text())
     assert [r["step"] for r in summary["snapshots"]] == [1100, 2000]
@@ -324,6 +324,40 @@ def test_train_behaviour_tiny_then_generate(tmp_path, monkeypatch):
     for name in ("hopper-medium", "hopper-medium-replay", "hopper-medium-expert"):
         data, _ = gen.generate_arrays(name, transitions=400, num_envs=4, progress=False)
         assert len(data["rewards"]) == 400
+
+
+def test_time_budget_stops_after_a_snapshot(monkeypatch):
+    import types
+
+    from mjx_edp.data.generate import budget
+
+    seen = []
+    clock = iter([0.0, 1.0, 5.0, 11.0, 12.0, 13.0])
+    monkeypatch.setattr(budget, "time", types.SimpleNamespace(time=lambda: next(clock)))
+    progress = budget.with_budget(lambda step, m: seen.append(step), seconds=10)
+    progress(0, {})  # Brax's eval before training never stops, whatever the clock
+    progress(100, {})
+    with pytest.raises(budget.BudgetSpent) as stop:
+        progress(200, {})
+    assert seen == [0, 100, 200] and stop.value.step == 200  # the callback ran before stopping
+    assert budget.with_budget(lambda s, m: None, None)(10**9, {}) is None
+
+
+def test_snapshots_to_evaluate_keeps_last_and_near_medium():
+    import argparse
+
+    from mjx_edp.data import scores
+    from mjx_edp.data.generate import train_behaviour
+
+    expert = 3234.3  # hopper's D4RL expert reference: normalized ~100
+    log = [
+        {"step": s, "eval/episode_reward": expert * f} for s, f in ((1, 0.02), (2, 0.4), (3, 1.0))
+    ]
+    args = argparse.Namespace(env="hopper", eval_all=False)
+    assert 30 < scores.normalized_score("hopper", expert * 0.4) < 65
+    assert train_behaviour._snapshots_to_evaluate([1, 2, 3, 4], log, args) == {1, 3}
+    args.eval_all = True
+    assert train_behaviour._snapshots_to_evaluate([1, 2, 3, 4], log, args) == {0, 1, 2, 3}
 
 
 def test_goal_reach_env_rewards_progress():

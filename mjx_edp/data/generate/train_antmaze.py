@@ -27,7 +27,7 @@ from typing import Any
 
 import jax
 
-from mjx_edp.data.generate import antmaze, policy
+from mjx_edp.data.generate import antmaze, budget, policy
 from mjx_edp.data.generate.train_behaviour import check_conversion
 
 
@@ -79,9 +79,18 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         )
 
     t0 = time.time()
-    brax_adapter.ppo_train(
-        env, network_factory=factory, policy_params_fn=keep, progress_fn=progress, **hyper
-    )
+    stopped = False
+    try:
+        brax_adapter.ppo_train(
+            env,
+            network_factory=factory,
+            policy_params_fn=keep,
+            progress_fn=budget.with_budget(progress, args.time_budget),
+            **hyper,
+        )
+    except budget.BudgetSpent as stop:
+        print(f"[ppo] {stop}: keeping the last snapshot", flush=True)
+        stopped = True
     seconds = time.time() - t0
     step, make_policy, (norm, pol, _value) = snapshots[-1]
     ours = policy.from_brax(norm, pol, normalize_observations=True)
@@ -100,6 +109,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "env_config": json.dumps(dataclasses.asdict(config)),
         "seed": args.seed,
         "steps": step,
+        "requested_steps": args.steps,
+        "stopped_by_time_budget": stopped,
         "device": device_name(),
         "hyperparameters": {k: v for k, v in hyper.items()},
         "train_seconds": round(seconds, 1),
@@ -129,6 +140,12 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--success-mazes", nargs="*", default=["umaze", "medium", "large"])
     p.add_argument("--success-episodes", type=int, default=200)
     p.add_argument("--backend", choices=["mjx", "c"], default=None)
+    p.add_argument(
+        "--time-budget",
+        type=float,
+        default=None,
+        help="stop PPO after this many seconds (at the next eval) and keep the last snapshot",
+    )
     return p.parse_args(argv)
 
 

@@ -34,7 +34,7 @@ import jax
 import numpy as np
 
 from mjx_edp.data import scores
-from mjx_edp.data.generate import collector, policy
+from mjx_edp.data.generate import budget, collector, policy
 
 MEDIUM_RANGE = (30.0, 65.0)
 
@@ -75,6 +75,24 @@ def pick_medium(rows: list[dict[str, Any]], expert_return: float) -> int:
     return min(pool, key=lambda i: abs(rows[i]["return_mean"] - target))
 
 
+def _snapshots_to_evaluate(steps: list[int], brax_log: list[dict], args) -> set[int]:
+    """Indices of the snapshots worth our (sampled-action, full-episode) evaluation: the last
+    (expert) and those whose Brax evaluation (deterministic actions) is within 15 points of the
+    medium range; all of them with `--eval-all`. Each evaluation needs 1000 sequential env steps,
+    so evaluating every one of ~100 snapshots would cost more than the training itself."""
+    last = len(steps) - 1
+    if args.eval_all:
+        return set(range(len(steps)))
+    brax = {
+        r["step"]: scores.normalized_score(args.env, r["eval/episode_reward"])
+        for r in brax_log
+        if "eval/episode_reward" in r
+    }
+    lo, hi = MEDIUM_RANGE[0] - 15, MEDIUM_RANGE[1] + 15
+    near = {i for i, s in enumerate(steps) if lo <= brax.get(s, float("nan")) <= hi}
+    return near | {last}
+
+
 def gpu_command(env: str, steps: int, out: str) -> str:
     return f"python -m mjx_edp.data.generate.train_behaviour {env} --steps {steps} --out {out}"
 
@@ -84,6 +102,20 @@ def _load_checkpoints(ckpt_dir: Path):
 
     for sub in sorted(p for p in ckpt_dir.iterdir() if p.is_dir() and p.name.isdigit()):
         yield int(sub.name), brax_ckpt.load(sub)
+
+
+def _inference_factory(ckpt_dir: Path):
+    """Brax's `make_policy` rebuilt from a saved checkpoint's network config (when training was
+    stopped by the time budget, `sac_train` returned nothing)."""
+    from brax.training import checkpoint as brax_ckpt
+    from brax.training.agents.sac import checkpoint as sac_ckpt
+    from brax.training.agents.sac import networks as sac_networks
+
+    first = min(p for p in ckpt_dir.iterdir() if p.is_dir() and p.name.isdigit())
+    config = sac_ckpt.load_config(first)
+    return sac_networks.make_inference_fn(
+        brax_ckpt.get_network(config, sac_networks.make_sac_networks)
+    )
 
 
 def _normalizer(tree):
@@ -131,20 +163,34 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
     out = Path(args.out)
     t0 = time.time()
+    stopped_at = None
     with tempfile.TemporaryDirectory() as tmp:
-        make_policy, _, _ = brax_adapter.sac_train(
-            env, checkpoint_logdir=tmp, progress_fn=progress, **hyper
-        )
+        try:
+            make_policy, _, _ = brax_adapter.sac_train(
+                env,
+                checkpoint_logdir=tmp,
+                progress_fn=budget.with_budget(progress, args.time_budget),
+                **hyper,
+            )
+        except budget.BudgetSpent as stop:
+            print(f"[sac] {stop}: keeping the snapshots saved so far", flush=True)
+            stopped_at = stop.step
+            make_policy = _inference_factory(Path(tmp))
         train_seconds = time.time() - t0
         rows, snaps = [], []
-        for step, (norm, pol) in _load_checkpoints(Path(tmp)):
+        ckpts = list(_load_checkpoints(Path(tmp)))
+        wanted = _snapshots_to_evaluate([step for step, _ in ckpts], brax_log, args)
+        for i, (step, (norm, pol)) in enumerate(ckpts):
             ours = policy.from_brax(_normalizer(norm), pol, normalize_observations=True)
+            snaps.append(ours)
+            if i not in wanted:
+                rows.append({"step": step, "evaluated": False})
+                continue
             err = check_conversion(make_policy, (norm, pol), ours, obs_dim)
             params = {k: jax.numpy.asarray(v) for k, v in ours.items()}
             ev = evaluate(eval_env, params, args.eval_steps, args.eval_envs, args.seed + 1)
             ev["normalized"] = float(scores.normalized_score(args.env, ev["return_mean"]))
-            rows.append({"step": step, **ev, "conversion_error": err})
-            snaps.append(ours)
+            rows.append({"step": step, "evaluated": True, **ev, "conversion_error": err})
             print(
                 f"[eval] step {step}: return {ev['return_mean']:.1f} "
                 f"(normalized {ev['normalized']:.1f}, {ev['episodes']} episodes)",
@@ -153,14 +199,18 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if not rows:
         raise RuntimeError("Brax saved no checkpoint: use more --steps or --snapshots")
     expert_i = len(rows) - 1
-    medium_i = pick_medium(rows[:expert_i] or rows, rows[expert_i]["return_mean"])
+    evaluated = [i for i, r in enumerate(rows) if r["evaluated"]]
+    pool = [i for i in evaluated if i < expert_i] or [expert_i]
+    medium_i = pool[pick_medium([rows[i] for i in pool], rows[expert_i]["return_mean"])]
     base = {
         "script": "mjx_edp.data.generate.train_behaviour",
         "algorithm": "brax SAC (mjx_edp.envs.brax_adapter.sac_train)",
         "env": args.env,
         "env_config": json.dumps(dataclasses.asdict(env.unwrapped.config)),
         "seed": args.seed,
-        "total_steps": args.steps,
+        "total_steps": args.steps if stopped_at is None else stopped_at,
+        "requested_steps": args.steps,
+        "stopped_by_time_budget": stopped_at is not None,
         "device": device_name(),
         "hyperparameters": hyper,
         "train_seconds": round(train_seconds, 1),
@@ -208,6 +258,18 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--eval-steps", type=int, default=50_000, help="env steps per snapshot eval")
     p.add_argument("--eval-envs", type=int, default=50)
     p.add_argument("--backend", choices=["mjx", "c"], default=None)
+    p.add_argument(
+        "--eval-all",
+        action="store_true",
+        help="evaluate every snapshot (default: the last and those near medium level)",
+    )
+    p.add_argument(
+        "--time-budget",
+        type=float,
+        default=None,
+        help="stop training after this many seconds (at the next snapshot) and keep the "
+        "snapshots so far; the provenance records the steps actually trained",
+    )
     return p.parse_args(argv)
 
 
@@ -221,7 +283,9 @@ def main(argv=None) -> int:
         )
     summary = train(args)
     for r in summary["snapshots"]:
-        print(json.dumps({k: r[k] for k in ("step", "return_mean", "normalized", "episodes")}))
+        if r["evaluated"]:
+            keys = ("step", "return_mean", "normalized", "episodes")
+            print(json.dumps({k: r[k] for k in keys}))
     print(f"wrote {args.out}/{args.env}-{{expert,medium}}.npz, {args.env}-replay/, manifests")
     expert = summary["snapshots"][-1]["normalized"]
     medium = summary["snapshots"][summary["medium_index"]]["normalized"]
