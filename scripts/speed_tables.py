@@ -1,6 +1,7 @@
 """Print the README's speed tables (markdown) from the benchmark JSON in benchmarks/results/.
 
-python scripts/speed_tables.py            # after running the benchmarks it reads
+python scripts/speed_tables.py            # CPU tables, after running the benchmarks it reads
+python scripts/speed_tables.py --gpu      # GPU tables (benchmarks/run_gpu.sh results)
 """
 
 from __future__ import annotations
@@ -102,7 +103,11 @@ def gen_table(r) -> list[str]:
         "|---|---:|---:|---|",
     ]
     seen = set()
-    for run in r["runs"].get("transitions_1M", []) + r["runs"].get("transitions_100k", []):
+    if "runs" in r:  # the CPU file merges two invocations (1M and 100k transitions)
+        runs = r["runs"].get("transitions_1M", []) + r["runs"].get("transitions_100k", [])
+    else:  # one invocation of the benchmark, as written by --out
+        runs = r["results"]
+    for run in runs:
         key = (run["env"], run["case"])
         if key in seen:
             continue
@@ -115,19 +120,26 @@ def gen_table(r) -> list[str]:
     return out
 
 
-def main() -> int:
+TABLES = (
+    ("env_throughput_{}.json", env_table),
+    ("env_throughput_{}_hopper.json", env_table),
+    ("env_throughput_{}_antmaze.json", env_table),
+    ("train_step_{}.json", train_table),
+    ("eval_throughput_{}.json", eval_table),
+    ("generate_throughput_{}.json", gen_table),
+)
+
+
+def main(argv=None) -> int:
+    """Tables for one device class: `cpu` (default) or `gpu` (`--gpu`)."""
+    kind = "gpu" if "--gpu" in (argv if argv is not None else sys.argv[1:]) else "cpu"
     parts = []
-    for name, fn in (
-        ("env_throughput_cpu.json", env_table),
-        ("train_step_cpu.json", train_table),
-        ("eval_throughput_cpu.json", eval_table),
-        ("generate_throughput_cpu.json", gen_table),
-    ):
-        r = _load(name)
-        if r is None:
-            print(f"(missing {name})", file=sys.stderr)
-            continue
-        parts.append("\n".join(fn(r)))
+    for pattern, fn in TABLES:
+        r = _load(pattern.format(kind))
+        if r is not None:
+            parts.append("\n".join(fn(r)))
+    if not parts:
+        print(f"(no {kind} results in {RESULTS})", file=sys.stderr)
     print("\n\n".join(parts))
     return 0
 
