@@ -59,6 +59,12 @@ def policy(args, obs_dim, act_dim):
     return agent, agent.init(jax.random.PRNGKey(0), obs_dim, act_dim), args.env
 
 
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
 def main(argv=None):
     args = parse_args(argv)
     on_cpu = jax.default_backend() == "cpu"
@@ -135,6 +141,21 @@ def main(argv=None):
                 f"    -> {n} episodes x {horizon} steps would take "
                 f"{n * horizon / rate:.1f} s at this rate"
             )
+    bound = None
+    if on_cpu:
+        # The ceiling of any batching on a compute-bound CPU: both ways do the same FLOPs per
+        # step, so the ratio cannot exceed (matmul roofline) / (the sequential loop's GFLOP/s).
+        sys.path.insert(0, os.path.dirname(__file__))
+        from train_step import matmul_chain
+
+        run, chain_flops = matmul_chain(1250, [(256, 256)] * 3, 20)
+        best_s = min(_timed(run) for _ in range(5))
+        roofline = chain_flops / best_s / 1e9
+        bound = roofline / (seq_rate * flops / 1e9)
+        print(
+            f"matmul roofline {roofline:.0f} GFLOP/s (1250 x 256 chain): no batching of this "
+            f"policy can beat the sequential loop by more than {bound:.2f}x on this machine"
+        )
     result = dict(
         device=device,
         env=env_name,
@@ -148,6 +169,7 @@ def main(argv=None):
             env_steps=seq["env_steps"], seconds=seq["seconds"], env_steps_per_s=seq_rate
         ),
         batched=rows,
+        cpu_ratio_bound_at_roofline=bound,
     )
     if args.out:
         with open(args.out, "w") as f:

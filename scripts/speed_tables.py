@@ -92,6 +92,13 @@ def eval_table(r) -> list[str]:
         out.append(
             f"| {b['episodes']} | {b['env_steps_per_s']:,.0f} | {b['ratio_vs_sequential']:.2f} | {b['compile_s']:.1f} |"
         )
+    if r.get("cpu_ratio_bound_at_roofline"):
+        out += [
+            "",
+            f"Ceiling on this CPU: {r['policy_flops'] / 1e9:.3f} GFLOP of policy per env step either "
+            f"way, so at the measured matmul roofline no batching can exceed "
+            f"{r['cpu_ratio_bound_at_roofline']:.2f}x the sequential loop.",
+        ]
     return out
 
 

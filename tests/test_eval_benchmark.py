@@ -22,3 +22,4 @@ def test_eval_throughput_benchmark_smoke(tmp_path):
     for row in result["batched"]:
         assert 0 < row["env_steps"] <= row["episodes"] * 3
         assert row["env_steps_per_s"] > 0 and row["ratio_vs_sequential"] > 0
+    assert result["cpu_ratio_bound_at_roofline"] > 0  # the ceiling of batching on this CPU
