@@ -1,18 +1,32 @@
 #!/usr/bin/env bash
 # The GPU benchmark set, as run on one H100/H200 (results under ${OUT:-benchmarks/results}).
-#   OUT=/some/dir bash benchmarks/run_gpu.sh
-# Each step has its own time limit so one slow compile cannot starve the rest; the whole set
-# takes more than one 10-minute device command: run it in two calls if needed.
+#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|all]
+# `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
+# on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
+# `gen` is the 1M-transition generation benchmark. Copy the JSON/logs into benchmarks/results/
+# and run `python scripts/speed_tables.py --gpu`.
 set -u
+PART=${1:-all}
 OUT=${OUT:-benchmarks/results}
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
 nvidia-smi -L || true
-timeout 200 python3 benchmarks/train_step.py --num-seeds 32 --out "$OUT/train_step_gpu.json" 2>&1 | grep -v warp | tee "$OUT/train_step_gpu.log"
-timeout 200 python3 benchmarks/env_throughput.py --envs hopper --batch-sizes 4096,16384,32768 \
-  --steps 100 --seconds 2 --native-steps 1000 --out "$OUT/env_throughput_gpu_hopper.json" 2>&1 | grep -v warp | tee "$OUT/env_throughput_gpu_hopper.log"
-timeout 180 python3 benchmarks/env_throughput.py --envs ant_maze_bare,ant_maze_large --batch-sizes 4096,16384 \
-  --steps 100 --seconds 2 --native-steps 500 --out "$OUT/env_throughput_gpu_antmaze.json" 2>&1 | grep -v warp | tee "$OUT/env_throughput_gpu_antmaze.log"
-timeout 200 python3 benchmarks/eval_throughput.py --horizon 1000 --out "$OUT/eval_throughput_gpu.json" 2>&1 | grep -v warp | tee "$OUT/eval_throughput_gpu.log"
-timeout 150 python3 benchmarks/generate_throughput.py --transitions 1000000 --num-envs 4096 --backend mjx \
-  --out "$OUT/generate_throughput_gpu.json" 2>&1 | grep -v warp | tee "$OUT/generate_throughput_gpu.log"
+run() {  # run NAME LIMIT_S ARGS...: log to $OUT/NAME.log
+  local name=$1 limit=$2; shift 2
+  timeout "$limit" python3 "$@" 2>&1 | grep --line-buffered -v warp | tee "$OUT/$name.log"
+}
+if [ "$PART" = bench ] || [ "$PART" = all ]; then
+  run train_step_gpu 190 benchmarks/train_step.py --num-seeds 32 --out "$OUT/train_step_gpu.json"
+  run env_throughput_gpu_hopper 100 benchmarks/env_throughput.py --envs hopper \
+    --batch-sizes 16384,32768 --steps 100 --seconds 2 --native-steps 1000 \
+    --out "$OUT/env_throughput_gpu_hopper.json"
+  run env_throughput_gpu_antmaze 120 benchmarks/env_throughput.py --envs ant_maze_bare,ant_maze_large \
+    --batch-sizes 16384 --steps 100 --seconds 2 --native-steps 500 \
+    --out "$OUT/env_throughput_gpu_antmaze.json"
+  run eval_throughput_gpu 140 benchmarks/eval_throughput.py --horizon 1000 --episodes 100,1000 \
+    --out "$OUT/eval_throughput_gpu.json"
+fi
+if [ "$PART" = gen ] || [ "$PART" = all ]; then
+  run generate_throughput_gpu 150 benchmarks/generate_throughput.py --transitions 1000000 \
+    --num-envs 4096 --backend mjx --out "$OUT/generate_throughput_gpu.json"
+fi
