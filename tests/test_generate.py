@@ -314,12 +314,20 @@ def test_train_behaviour_tiny_then_generate(tmp_path, monkeypatch):
     argv = ["hopper", "--steps", "2000", "--out", str(out), "--snapshots", "2", "--num-envs", "4"]
     argv += ["--batch-size", "64", "--grad-updates-per-step", "1", "--min-replay", "200"]
     argv += ["--eval-steps", "2000", "--eval-envs", "4", "--brax-eval-envs", "2", "--eval-all"]
-    assert train_behaviour.main(argv) == 0
+    assert train_behaviour.main(argv + ["--checkpoint-dir", str(tmp_path / "ckpt")]) == 0
     summary = json.loads((out / "hopper-training.json").read_text())
     assert [r["step"] for r in summary["snapshots"]] == [1100, 2000]
     assert all(r["conversion_error"] < 1e-4 for r in summary["snapshots"])
     expert = json.loads((out / "hopper-expert.json").read_text())
     assert expert["step"] == 2000 and expert["sha256"] == policy.sha256(out / "hopper-expert.npz")
+    # the kept snapshots post-process to the same expert policy, without training
+    again = tmp_path / "again"
+    argv2 = argv[:1] + ["--from-checkpoints", str(tmp_path / "ckpt"), "--out", str(again)]
+    assert train_behaviour.main(argv2 + argv[5:]) == 0
+    a, _ = policy.load_policy(out / "hopper-expert.npz")
+    b, prov = policy.load_policy(again / "hopper-expert.npz")
+    assert prov["postprocessed_from_checkpoints"] and prov["total_steps"] == 2000
+    assert all(np.array_equal(a[k], b[k]) for k in a)
     monkeypatch.setenv("MJX_EDP_POLICY_DIR", str(out))
     for name in ("hopper-medium", "hopper-medium-replay", "hopper-medium-expert"):
         data, _ = gen.generate_arrays(name, transitions=400, num_envs=4, progress=False)
@@ -356,8 +364,18 @@ def test_snapshots_to_evaluate_keeps_last_and_near_medium():
     args = argparse.Namespace(env="hopper", eval_all=False)
     assert 30 < scores.normalized_score("hopper", expert * 0.4) < 65
     assert train_behaviour._snapshots_to_evaluate([1, 2, 3, 4], log, args) == {1, 3}
+    assert train_behaviour._snapshots_to_evaluate([1, 2, 3], [], args) == {0, 1, 2}  # no scores
     args.eval_all = True
     assert train_behaviour._snapshots_to_evaluate([1, 2, 3, 4], log, args) == {0, 1, 2, 3}
+
+
+def test_train_behaviour_from_empty_checkpoint_dir(tmp_path, capsys):
+    from mjx_edp.data.generate import train_behaviour
+
+    assert train_behaviour.main(["hopper", "--from-checkpoints", str(tmp_path)]) == 2
+    assert "no Brax snapshot" in capsys.readouterr().err
+    assert train_behaviour.main(["hopper"]) == 2
+    assert "--steps is required" in capsys.readouterr().err
 
 
 def test_goal_reach_env_rewards_progress():

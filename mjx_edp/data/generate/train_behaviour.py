@@ -22,6 +22,7 @@ Written to `--out`:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
@@ -88,6 +89,8 @@ def _snapshots_to_evaluate(steps: list[int], brax_log: list[dict], args) -> set[
         for r in brax_log
         if "eval/episode_reward" in r
     }
+    if not brax:  # post-processing saved snapshots: no Brax scores to preselect with
+        return set(range(len(steps)))
     lo, hi = MEDIUM_RANGE[0] - 15, MEDIUM_RANGE[1] + 15
     near = {i for i, s in enumerate(steps) if lo <= brax.get(s, float("nan")) <= hi}
     return near | {last}
@@ -164,19 +167,26 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     out = Path(args.out)
     t0 = time.time()
     stopped_at = None
-    with tempfile.TemporaryDirectory() as tmp:
-        try:
-            make_policy, _, _ = brax_adapter.sac_train(
-                env,
-                checkpoint_logdir=tmp,
-                progress_fn=budget.with_budget(progress, args.time_budget),
-                **hyper,
-            )
-        except budget.BudgetSpent as stop:
-            print(f"[sac] {stop}: keeping the snapshots saved so far", flush=True)
-            stopped_at = stop.step
+    keep = args.from_checkpoints or args.checkpoint_dir
+    if keep:
+        Path(keep).mkdir(parents=True, exist_ok=True)
+    with contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory() as tmp:
+        if args.from_checkpoints:  # no training: post-process a run's saved snapshots
             make_policy = _inference_factory(Path(tmp))
-        train_seconds = time.time() - t0
+            stopped_at = max(step for step, _ in _load_checkpoints(Path(tmp)))
+        else:
+            try:
+                make_policy, _, _ = brax_adapter.sac_train(
+                    env,
+                    checkpoint_logdir=tmp,
+                    progress_fn=budget.with_budget(progress, args.time_budget),
+                    **hyper,
+                )
+            except budget.BudgetSpent as stop:
+                print(f"[sac] {stop}: keeping the snapshots saved so far", flush=True)
+                stopped_at = stop.step
+                make_policy = _inference_factory(Path(tmp))
+        train_seconds = None if args.from_checkpoints else time.time() - t0
         rows, snaps = [], []
         ckpts = list(_load_checkpoints(Path(tmp)))
         wanted = _snapshots_to_evaluate([step for step, _ in ckpts], brax_log, args)
@@ -210,10 +220,11 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "seed": args.seed,
         "total_steps": args.steps if stopped_at is None else stopped_at,
         "requested_steps": args.steps,
-        "stopped_by_time_budget": stopped_at is not None,
+        "stopped_by_time_budget": stopped_at is not None and not args.from_checkpoints,
+        "postprocessed_from_checkpoints": bool(args.from_checkpoints),
         "device": device_name(),
         "hyperparameters": hyper,
-        "train_seconds": round(train_seconds, 1),
+        "train_seconds": None if train_seconds is None else round(train_seconds, 1),
         "eval": {"steps": args.eval_steps, "envs": args.eval_envs, "actions": "sampled"},
     }
     for role, i in (("expert", expert_i), ("medium", medium_i)):
@@ -238,7 +249,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 def parse(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m mjx_edp.data.generate.train_behaviour")
     p.add_argument("env", choices=["hopper", "walker2d", "halfcheetah"])
-    p.add_argument("--steps", type=int, required=True, help="environment steps of SAC")
+    p.add_argument("--steps", type=int, default=None, help="environment steps of SAC")
     p.add_argument("--out", default="mjx_edp/data/generate/policies")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
@@ -259,6 +270,19 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--eval-envs", type=int, default=50)
     p.add_argument("--backend", choices=["mjx", "c"], default=None)
     p.add_argument(
+        "--checkpoint-dir",
+        default=None,
+        help="keep Brax's snapshots here (default: a temporary directory, deleted at the end)",
+    )
+    p.add_argument(
+        "--from-checkpoints",
+        default=None,
+        metavar="DIR",
+        help="train nothing: evaluate and convert the snapshots a run saved in DIR "
+        "(--checkpoint-dir), e.g. after it was killed; pass the run's own training options "
+        "so that the provenance records them",
+    )
+    p.add_argument(
         "--eval-all",
         action="store_true",
         help="evaluate every snapshot (default: the last and those near medium level)",
@@ -275,6 +299,18 @@ def parse(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> int:
     args = parse(argv)
+    if args.steps is None and not args.from_checkpoints:
+        print("error: --steps is required (or --from-checkpoints DIR)", file=sys.stderr)
+        return 2
+    if args.from_checkpoints and not any(
+        p.name.isdigit() for p in Path(args.from_checkpoints).glob("*")
+    ):
+        print(
+            f"error: {args.from_checkpoints} holds no Brax snapshot (numbered directories); "
+            "pass the --checkpoint-dir of a run",
+            file=sys.stderr,
+        )
+        return 2
     if jax.default_backend() == "cpu":
         print(
             "note: training on CPU; real behaviour policies are GPU work. On a GPU run:\n  "
