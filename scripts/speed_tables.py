@@ -2,6 +2,7 @@
 
 python scripts/speed_tables.py            # CPU tables, after running the benchmarks it reads
 python scripts/speed_tables.py --gpu      # GPU tables (benchmarks/run_gpu.sh results)
+python scripts/speed_tables.py --readme   # rewrite the README's speed sections in place
 """
 
 from __future__ import annotations
@@ -137,17 +138,46 @@ TABLES = (
 )
 
 
-def main(argv=None) -> int:
-    """Tables for one device class: `cpu` (default) or `gpu` (`--gpu`)."""
-    kind = "gpu" if "--gpu" in (argv if argv is not None else sys.argv[1:]) else "cpu"
+def tables(kind: str) -> str:
+    """Markdown of every table for one device class, `cpu` or `gpu` ('' when none)."""
     parts = []
     for pattern, fn in TABLES:
         r = _load(pattern.format(kind))
         if r is not None:
             parts.append("\n".join(fn(r)))
-    if not parts:
+    return "\n\n".join(parts)
+
+
+def update_readme(path: str) -> None:
+    """Replace the text between `<!-- speed:KIND -->` and `<!-- /speed:KIND -->` markers."""
+    with open(path) as f:
+        text = f.read()
+    for kind in ("cpu", "gpu"):
+        begin, end = f"<!-- speed:{kind} -->", f"<!-- /speed:{kind} -->"
+        if begin not in text or end not in text:
+            raise SystemExit(f"{path}: no {begin} ... {end} markers")
+        body = tables(kind)
+        if not body:
+            continue  # keep what is there (e.g. "not measured yet")
+        head, rest = text.split(begin, 1)
+        text = head + begin + "\n" + body + "\n" + end + rest.split(end, 1)[1]
+    with open(path, "w") as f:
+        f.write(text)
+
+
+def main(argv=None) -> int:
+    """Print the tables of one device class (`--gpu`, default cpu), or `--readme [PATH]`
+    to rewrite both sections of the README in place."""
+    argv = sys.argv[1:] if argv is None else argv
+    if "--readme" in argv:
+        rest = argv[argv.index("--readme") + 1 :]
+        update_readme(rest[0] if rest else os.path.join(RESULTS, "..", "..", "README.md"))
+        return 0
+    kind = "gpu" if "--gpu" in argv else "cpu"
+    body = tables(kind)
+    if not body:
         print(f"(no {kind} results in {RESULTS})", file=sys.stderr)
-    print("\n\n".join(parts))
+    print(body)
     return 0
 
 
