@@ -62,9 +62,10 @@ def prepare_for_training(data: Transitions, clip: float = 0.999) -> Transitions:
     return data.replace(action=np.clip(action, -clip, clip))
 
 
-def to_device(data: Transitions, device: jax.Device | None = None) -> Transitions:
-    """Copy a numpy `Transitions` to the device once, as float32 jnp arrays (lesson 4)."""
-    return jax.tree.map(lambda x: jax.device_put(jnp.asarray(x, jnp.float32), device), data)
+def to_device(data: Transitions, device=None) -> Transitions:
+    """Copy a numpy `Transitions` to the device once, as float32 jnp arrays (lesson 4).
+    `device`: a device or a sharding (`parallel.replicated(mesh)`: a copy on every device)."""
+    return jax.tree.map(lambda x: jax.device_put(np.asarray(x, np.float32), device), data)
 
 
 def observation_stats(data: Transitions, eps: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:

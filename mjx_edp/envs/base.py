@@ -41,7 +41,10 @@ class MjxEnv:
 
     def __init__(self, mj_model: mujoco.MjModel, n_frames: int, episode_length: int, config: Any):
         self._mj_model = mj_model
-        self._mjx_model = mjx.put_model(mj_model)
+        # This process's first device: MJX's default, jax.devices()[0], belongs to process 0
+        # when several hosts run one program (jax.distributed), and cannot be closed over here.
+        device = jax.local_devices()[0]
+        self._mjx_model = mjx.put_model(mj_model, device=device)
         self._n_frames = int(n_frames)
         self._backend = getattr(config, "backend", "mjx")
         if self._backend not in BACKENDS:
@@ -53,7 +56,7 @@ class MjxEnv:
             self._c_physics = CPhysics(mj_model, self._n_frames)
         self._episode_length = int(episode_length)
         self.config = config
-        data = mjx.make_data(mj_model)
+        data = mjx.make_data(mj_model, device=device)
         self._data_template = data
         self._init_qpos = jnp.asarray(mj_model.qpos0, dtype=jnp.float32)
         self._init_qvel = jnp.zeros(mj_model.nv, dtype=jnp.float32)

@@ -73,12 +73,33 @@ class SamplingSection:
 
 
 @dataclasses.dataclass(frozen=True)
+class ParallelSection:
+    """How the work is split over devices (`mjx_edp.parallel`); not part of a run's identity: a
+    run resumes on another device count with the same results."""
+
+    devices: int | None = None  # None -> every visible device (of every process)
+    # Several hosts: one process per host, started with `jax.distributed.initialize` when any of
+    # these is set (or `distributed=true`: detected from SLURM / Open MPI / ...).
+    distributed: bool = False
+    coordinator_address: str | None = None  # "host:port" of process 0
+    num_processes: int | None = None
+    process_id: int | None = None
+
+    @property
+    def wants_distributed(self) -> bool:
+        return self.distributed or any(
+            v is not None for v in (self.coordinator_address, self.num_processes, self.process_id)
+        )
+
+
+@dataclasses.dataclass(frozen=True)
 class RunConfig:
     env: EnvSection = EnvSection()
     algo: AlgoSection = AlgoSection()
     train: TrainSection = TrainSection()
     eval: EvalSection = EvalSection()
     sampling: SamplingSection = SamplingSection()
+    parallel: ParallelSection = ParallelSection()
     dataset: str | None = None  # D4RL-style name; None -> the env's default
     dataset_path: str | None = None  # D4RL HDF5 file or Minari dataset directory
     seed: int = 0
@@ -147,10 +168,17 @@ class RunConfig:
             ("train.checkpoint_every", self.train.checkpoint_every),
             ("train.keep_checkpoints", self.train.keep_checkpoints),
             ("eval.policy_block", self.eval.policy_block),
+            ("parallel.devices", self.parallel.devices),
+            ("parallel.num_processes", self.parallel.num_processes),
         ):
             if value is not None:
                 _positive(key, value)
         _choice("sampling.order", self.sampling.order, (1, 2, 3))
+        p = self.parallel
+        if p.process_id is not None and not 0 <= p.process_id < (p.num_processes or 1 << 30):
+            raise ConfigError(
+                f"parallel.process_id={p.process_id}: must be in [0, parallel.num_processes)"
+            )
         if not 0.0 <= self.sampling.init_noise_scale <= 1.0:
             raise ConfigError(
                 f"sampling.init_noise_scale={self.sampling.init_noise_scale}: must be in [0, 1]"
@@ -201,7 +229,7 @@ class RunConfig:
         d["train"].pop("steps")
         d["eval"].pop("backend")  # how evaluation runs (C on CPU, MJX on GPU), not what it is
         d["eval"].pop("policy_block")
-        for key in ("run_dir", "runs_root", "name", "progress"):
+        for key in ("run_dir", "runs_root", "name", "progress", "parallel"):
             d.pop(key)
         return d
 

@@ -1,7 +1,8 @@
 """The pure, compiled pieces of a run, PureJaxRL-style: `make_train(config, agent, ...)` returns
 `init(key) -> TrainState` and `train_chunk(state, data) -> (state, metrics)`, with every seed
 trained together under `vmap` and `chunk` updates fused in one `lax.scan` (batches sampled on
-device, `agents.run_updates`). The Python loop (`loop.py`) only calls them."""
+device, `agents.run_updates`). The Python loop (`loop.py`) only calls them. `state_sharding(mesh)` says
+where a `TrainState` lives on several devices: seeds split, the rest on every device."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from mjx_edp import parallel
 from mjx_edp.agents import td3bc
 from mjx_edp.agents.registry import Agent
 from mjx_edp.agents.updates import run_updates
@@ -25,6 +27,13 @@ class TrainState:
     step: jax.Array  # () int32: updates done
     obs_mean: jax.Array  # normalizer stats of the dataset (TD3+BC uses them)
     obs_std: jax.Array
+
+
+def state_sharding(mesh: jax.sharding.Mesh) -> TrainState:
+    """The shardings of a `TrainState` on `mesh` (`parallel.make_mesh(num_seeds)`): agent states
+    and keys split on their seed axis, the step and the normalizer stats replicated."""
+    by_seed, whole = parallel.sharded(mesh, parallel.SEEDS), parallel.replicated(mesh)
+    return TrainState(by_seed, by_seed, whole, whole, whole)
 
 
 def seed_keys(cfg: RunConfig) -> jax.Array:
