@@ -184,6 +184,7 @@ def _main(args: EvalArgs) -> int:
         "episodes": episodes,
         "backend": backend,
         "device": str(jax.devices()[0]),
+        "device_count": jax.device_count(),
         "timing": timing,
         "runs": [
             {"run_dir": str(r.run_dir), "config": r.config.to_dict(), **s}

@@ -1,6 +1,7 @@
 """Many checkpoints of many runs in one compiled evaluation: the agent states of every chosen
 checkpoint and seed are stacked on one leading axis and `vmap`-ed together with the episodes.
-Runs whose programs differ (env, agent config, sampler) form separate groups, one program each."""
+Runs whose programs differ (env, agent config, sampler) form separate groups, one program each.
+The policies x episodes of a group are split over the visible devices (`parallel.make_mesh`)."""
 
 from __future__ import annotations
 
@@ -13,8 +14,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_edp import parallel
 from mjx_edp.eval import metrics as em
-from mjx_edp.eval.evaluator import make_evaluator
+from mjx_edp.eval.evaluator import make_evaluator, over_policies
 from mjx_edp.train import checkpoint as ck
 from mjx_edp.train.config import RunConfig
 from mjx_edp.train.program import eval_key
@@ -77,30 +79,44 @@ def evaluate_runs(
     seed: int | None = None,
     backend: str | None = None,
     record_xy: bool = False,
+    devices: int | None = None,
 ) -> tuple[list[dict], dict]:
     """Per run: {"steps", "scores" (ckpts, seeds, episodes), "success", "xy" ...}; plus timing."""
     groups: dict[str, list[int]] = {}
     for i, r in enumerate(runs):
         groups.setdefault(program_key(r.config), []).append(i)
     results: list[dict] = [{} for _ in runs]
-    timing = {"compile_s": 0.0, "run_s": 0.0, "env_steps": 0.0, "programs": len(groups)}
+    timing = {
+        "compile_s": 0.0,
+        "run_s": 0.0,
+        "env_steps": 0.0,
+        "programs": len(groups),
+        "meshes": [],
+    }
     for idx in groups.values():
         cfg = runs[idx[0]].config
         agent = build_agent(cfg)
         env = build_env(cfg, backend=backend)
         sampling = eval_sampling(cfg, agent)
-        evaluate = jax.vmap(
-            make_evaluator(
-                env, agent.act, sampling, episodes, record_xy, policy_block=cfg.eval.policy_block
-            )
-        )
         # (ckpts, seeds, ...) of every run of the group, flattened to one policy axis
         flat = [jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), runs[i].states) for i in idx]
         sizes = [jax.tree.leaves(f)[0].shape[0] for f in flat]
         states = jax.tree.map(lambda *x: jnp.concatenate(x), *flat)
         keys = jnp.concatenate([policy_keys(runs[i], seed) for i in idx])
+        mesh = parallel.make_mesh(sum(sizes), episodes, devices=devices)
+        timing["meshes"].append(dict(mesh.shape))
+        evaluate = make_evaluator(
+            env,
+            agent.act,
+            sampling,
+            episodes,
+            record_xy,
+            policy_block=cfg.eval.policy_block,
+            mesh=mesh,
+        )
+        states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
         t = time.perf_counter()
-        fn = jax.jit(evaluate).lower(states, keys).compile()
+        fn = over_policies(evaluate, mesh).lower(states, keys).compile()
         timing["compile_s"] += time.perf_counter() - t
         t = time.perf_counter()
         out = jax.device_get(fn(states, keys))

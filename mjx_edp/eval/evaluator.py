@@ -15,6 +15,15 @@ candidates: ~27% faster per step than 500 at once, measured); on accelerators le
 
 NaN guard: a step whose observation or reward is not finite (a simulator blow-up) ends that
 episode; its reward is dropped and it is counted in `blown_up`.
+
+Several devices: given a `mesh` (`parallel.make_mesh(policies, episodes)`), `over_policies`
+vmaps and jits the evaluator with the policy axis split over the mesh's `seeds` axis, and the
+episodes are split over its `episodes` axis: env resets and steps run per device under
+`shard_map` (so MuJoCo C's `pure_callback`, `backend="c"`, is called by every device on its own
+episodes; without it XLA would gather the batch to the first device for every step), policy
+blocks are spread by sharding constraints. The rest is one global program (GSPMD) and random
+draws do not depend on the split, so every episode's result is the same on 1 or N devices (to
+float rounding). On one CPU host the devices' C physics calls take turns, each using all cores.
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
+from mjx_edp import parallel
 from mjx_edp.diffusion.samplers import SamplingConfig
 
 
@@ -37,18 +47,31 @@ def _select(mask: jax.Array, new, old):
     return jax.tree.map(pick, new, old)
 
 
-def _blocked(act_fn: Callable, sampling, episodes: int, block: int | None) -> Callable:
+def _blocked(
+    act_fn: Callable, sampling, episodes: int, block: int | None, shards: int = 1, constrain=None
+) -> Callable:
     if block is None or block >= episodes:
         return lambda state, obs, key: act_fn(state, obs, key, sampling)
     n_blocks = -(-episodes // block)
     pad = n_blocks * block - episodes
+    if n_blocks % shards:
+        shards = 1  # blocks not divisible over the devices: one sequence (XLA may regather)
 
     def policy(state, obs, key):
         padded = jnp.concatenate([obs, jnp.zeros((pad,) + obs.shape[1:], obs.dtype)])
         blocks = padded.reshape((n_blocks, block) + obs.shape[1:])
         keys = jax.random.split(key, n_blocks)
-        a = jax.lax.map(lambda x: act_fn(state, x[0], x[1], sampling), (blocks, keys))
-        return a.reshape((n_blocks * block,) + a.shape[2:])[:episodes]
+        one = lambda x: act_fn(state, x[0], x[1], sampling)  # noqa: E731
+        if shards == 1:
+            a = jax.lax.map(one, (blocks, keys))
+        else:
+            # Split over the devices: each runs its own run of consecutive blocks in turn, with
+            # the same keys per block as above, so the actions are the same.
+            local = n_blocks // shards
+            blocks = constrain(blocks.reshape((shards, local) + blocks.shape[1:]))
+            keys = keys.reshape((shards, local) + keys.shape[1:])
+            a = jax.vmap(lambda b, k: jax.lax.map(one, (b, k)))(blocks, keys)
+        return a.reshape((n_blocks * block,) + a.shape[-1:])[:episodes]
 
     return policy
 
@@ -60,12 +83,24 @@ def make_evaluator(
     episodes: int,
     record_xy: bool = False,
     policy_block: int | None = None,
+    mesh: jax.sharding.Mesh | None = None,
 ) -> Callable:
     """`evaluate(agent_state, key) -> dict` of per-episode arrays (see module doc)."""
     horizon = int(env.episode_length)
     reset = jax.vmap(env.reset)
     step = jax.vmap(env.step)
-    policy = _blocked(act_fn, sampling, episodes, policy_block)
+    shards = 1 if mesh is None else mesh.shape.get(parallel.EPISODES, 1)
+    if mesh is not None and mesh.devices.size > 1:
+        split = parallel.sharded(mesh, parallel.EPISODES)
+        constrain = lambda tree: jax.lax.with_sharding_constraint(tree, split)  # noqa: E731
+        spec = split.spec  # under `over_policies`' vmap the policy axis gets `seeds`
+        per_device = lambda f: jax.shard_map(  # noqa: E731
+            f, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False
+        )
+        reset, step = per_device(reset), per_device(step)
+    else:
+        constrain = lambda tree: tree  # noqa: E731
+    policy = _blocked(act_fn, sampling, episodes, policy_block, shards, constrain)
 
     def evaluate(agent_state, key: jax.Array) -> dict[str, jax.Array]:
         k_reset, k_act = jax.random.split(key)
@@ -110,3 +145,17 @@ def make_evaluator(
         return result
 
     return evaluate
+
+
+def over_policies(evaluate: Callable, mesh: jax.sharding.Mesh | None = None) -> Callable:
+    """`jit(vmap(evaluate))` over a leading policy axis of (agent states, keys). With a mesh the
+    policy axis is split over its `seeds` axis (the arguments must lie so: `parallel.shard(x,
+    mesh, parallel.SEEDS)`) and the results come back whole on every device."""
+    if mesh is None:
+        return jax.jit(jax.vmap(evaluate))
+    by_policy = parallel.sharded(mesh, parallel.SEEDS)
+    return jax.jit(
+        jax.vmap(evaluate, spmd_axis_name=parallel.SEEDS),
+        in_shardings=(by_policy, by_policy),
+        out_shardings=parallel.replicated(mesh),
+    )
