@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mjx_edp.parallel import largest_divisor
+from mjx_edp.parallel import largest_divisor, make_mesh
 from mjx_edp.train.config import ConfigError, ParallelSection, RunConfig
 
 SCRIPT = Path(__file__).with_name("parallel_run.py")
@@ -109,6 +109,8 @@ def test_largest_divisor_and_config_keys():
         RunConfig(parallel=ParallelSection(num_processes=2, process_id=2)).validate_basic()
     with pytest.raises(ConfigError, match="parallel.devices"):
         RunConfig(parallel=ParallelSection(devices=0)).validate_basic()
+    with pytest.raises(ValueError, match="devices=2: 1 device"):  # the loop: a ConfigError
+        make_mesh(4, devices=2)
 
 
 @pytest.mark.slow

@@ -168,17 +168,11 @@ class RunConfig:
             ("train.checkpoint_every", self.train.checkpoint_every),
             ("train.keep_checkpoints", self.train.keep_checkpoints),
             ("eval.policy_block", self.eval.policy_block),
-            ("parallel.devices", self.parallel.devices),
-            ("parallel.num_processes", self.parallel.num_processes),
         ):
             if value is not None:
                 _positive(key, value)
         _choice("sampling.order", self.sampling.order, (1, 2, 3))
-        p = self.parallel
-        if p.process_id is not None and not 0 <= p.process_id < (p.num_processes or 1 << 30):
-            raise ConfigError(
-                f"parallel.process_id={p.process_id}: must be in [0, parallel.num_processes)"
-            )
+        self.validate_parallel()
         if not 0.0 <= self.sampling.init_noise_scale <= 1.0:
             raise ConfigError(
                 f"sampling.init_noise_scale={self.sampling.init_noise_scale}: must be in [0, 1]"
@@ -191,6 +185,17 @@ class RunConfig:
             raise ConfigError(f"algo.hidden={list(self.algo.hidden)}: positive layer widths")
         if self.eval.backend == "c" and jax.default_backend() != "cpu":
             raise ConfigError("eval.backend=c runs MuJoCo C on the host: use it on CPU only")
+
+    def validate_parallel(self) -> None:
+        """The `parallel` keys alone; touches no device (it runs before jax.distributed)."""
+        p = self.parallel
+        for key in ("devices", "num_processes"):
+            if getattr(p, key) is not None:
+                _positive(f"parallel.{key}", getattr(p, key))
+        if p.process_id is not None and not 0 <= p.process_id < (p.num_processes or 1 << 30):
+            raise ConfigError(
+                f"parallel.process_id={p.process_id}: must be in [0, parallel.num_processes)"
+            )
 
     def validate_resolved(self) -> None:
         every = self.train.checkpoint_every or self.eval.every

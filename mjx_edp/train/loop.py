@@ -66,7 +66,11 @@ def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> P
     called after every chunk's metrics are written (tests use it to interrupt a run)."""
     p = cfg.parallel
     if p.wants_distributed:  # before anything touches a device
-        parallel.initialize_distributed(p.coordinator_address, p.num_processes, p.process_id)
+        cfg.validate_parallel()
+        try:
+            parallel.initialize_distributed(p.coordinator_address, p.num_processes, p.process_id)
+        except (ValueError, RuntimeError) as e:
+            raise ConfigError(f"parallel: jax.distributed.initialize failed: {e}") from None
     primary = jax.process_index() == 0
     if jax.process_count() > 1 and not (cfg.run_dir or cfg.name):
         raise ConfigError(
@@ -83,6 +87,12 @@ def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> P
     env = build_env(cfg)  # after the label: an ant-maze file names its maze
     if (int(env.observation_size), int(env.action_size)) != (obs_dim, act_dim):
         raise ConfigError(f"env {cfg.env.name} has shapes {env.observation_size}/{env.action_size}")
+    # Seeds split over the devices; the dataset and the scalars on every one of them.
+    try:
+        mesh = parallel.make_mesh(cfg.num_seeds, devices=p.devices)
+        eval_mesh = parallel.make_mesh(cfg.num_seeds, cfg.eval.episodes, devices=p.devices)
+    except ValueError as e:
+        raise ConfigError(f"parallel.{e}") from None
     if not primary:  # the others follow process 0's choice (new run or resume)
         _sync("mjx_edp.train.run_dir")
     run_dir, resuming = rundir.choose(cfg)
@@ -98,10 +108,7 @@ def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> P
     info.update(git=runinfo.git_revision(), versions=runinfo.versions(), device=runinfo.device())
     sessions = info.setdefault("sessions", [])
 
-    # Seeds split over the devices; the dataset and the scalars on every one of them.
-    mesh = parallel.make_mesh(cfg.num_seeds, devices=p.devices)
     ts_sharding, whole = state_sharding(mesh), parallel.replicated(mesh)
-    eval_mesh = parallel.make_mesh(cfg.num_seeds, cfg.eval.episodes, devices=p.devices)
     init, train_chunk = make_train(cfg, agent, obs_dim, act_dim)
     data = ds.to_device(transitions, whole)
     ts = jax.jit(init, out_shardings=ts_sharding)(
