@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU benchmark set, as run on one H100/H200 (results under ${OUT:-benchmarks/results}).
-#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|all]
+#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|quick|all]
 # `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
 # on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
 # `gen` is the 1M-transition generation benchmark. Copy the JSON/logs into benchmarks/results/
@@ -25,6 +25,18 @@ if [ "$PART" = bench ] || [ "$PART" = all ]; then
     --out "$OUT/env_throughput_gpu_antmaze.json"
   run eval_throughput_gpu 120 benchmarks/eval_throughput.py --horizon 1000 --episodes 100,1000 \
     --out "$OUT/eval_throughput_gpu.json"
+fi
+if [ "$PART" = quick ]; then  # the headline figures only, in under 5 minutes on a fresh machine
+  run train_step_gpu 90 benchmarks/train_step.py --agents EDP-TD3,TD3+BC --num-seeds 32 \
+    --chunks 3 --out "$OUT/train_step_gpu.json"
+  run env_throughput_gpu_hopper 50 benchmarks/env_throughput.py --envs hopper \
+    --batch-sizes 32768 --steps 100 --seconds 2 --native-steps 1000 \
+    --out "$OUT/env_throughput_gpu_hopper.json"
+  run env_throughput_gpu_antmaze 60 benchmarks/env_throughput.py --envs ant_maze_large \
+    --batch-sizes 16384 --steps 100 --seconds 2 --native-steps 500 \
+    --out "$OUT/env_throughput_gpu_antmaze.json"
+  run eval_throughput_gpu 100 benchmarks/eval_throughput.py --horizon 1000 --episodes 1000 \
+    --sequential-steps 200 --repeats 1 --out "$OUT/eval_throughput_gpu.json"
 fi
 if [ "$PART" = gen ] || [ "$PART" = all ]; then
   run generate_throughput_gpu 150 benchmarks/generate_throughput.py --transitions 1000000 \
