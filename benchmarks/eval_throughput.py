@@ -45,6 +45,12 @@ def parse_args(argv=None):
     p.add_argument("--sequential-steps", type=int, default=300)
     p.add_argument("--repeats", type=int, default=2, help="timed runs per size (best kept)")
     p.add_argument("--run", default=None, help="a training run dir: use its latest checkpoint")
+    p.add_argument(
+        "--allow-termination",
+        action="store_true",
+        help="let episodes end when the hopper/walker falls (default: every episode runs the "
+        "whole horizon, so an untrained policy costs what a good one does)",
+    )
     p.add_argument("--out", default=None, help="write the results as JSON here")
     return p.parse_args(argv)
 
@@ -73,9 +79,17 @@ def main(argv=None):
     probe = make(args.env)
     agent, state, env_name = policy(args, probe.observation_size, probe.action_size)
     sampling = SamplingConfig(nfe=args.nfe, num_candidates=args.candidates)
-    env = make(env_name, backend=backend, episode_length=horizon)
+    # The evaluator's loop stops once every episode has ended; an untrained hopper falls within
+    # ~15 steps, which would time a few dozen steps, not `horizon`. Same physics and policy cost
+    # per step either way.
+    full = not args.allow_termination and env_name != "halfcheetah"
+    extra = {"terminate_when_unhealthy": False} if full else {}
+    env = make(env_name, backend=backend, episode_length=horizon, **extra)
     device = f"{jax.devices()[0].device_kind} ({jax.default_backend()}, {os.cpu_count()} cores)"
-    print(f"device: {device}; env {env_name}, physics backend {backend}, horizon {horizon}")
+    print(
+        f"device: {device}; env {env_name}, physics backend {backend}, horizon {horizon}"
+        + (" (termination off: every episode runs the horizon)" if full else "")
+    )
     print(f"policy: EAS-{args.candidates} over DPM-Solver {args.nfe} NFE, hidden 3x256")
 
     # Policy FLOPs per env step (XLA's count for one observation): both ways do the same
@@ -161,6 +175,7 @@ def main(argv=None):
         env=env_name,
         backend=backend,
         horizon=horizon,
+        full_length_episodes=full or env_name == "halfcheetah",
         candidates=args.candidates,
         policy_flops=flops,
         nfe=args.nfe,

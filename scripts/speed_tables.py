@@ -79,11 +79,18 @@ def train_table(r) -> list[str]:
     return out
 
 
+def _termination_note(r) -> str:
+    if r.get("full_length_episodes") is None:  # older files: episodes ended at a fall
+        return ", episodes end when the untrained policy falls"
+    return ", every episode runs the whole horizon" if r["full_length_episodes"] else ""
+
+
 def eval_table(r) -> list[str]:
     seq = r["sequential"]["env_steps_per_s"]
     out = [
         f"Evaluation, `python benchmarks/eval_throughput.py` ({r['device']}, {r['env']}, physics backend "
-        f"{r['backend']}, EAS-{r['candidates']} over DPM-Solver-{r['nfe']}, {r['horizon']}-step horizon): "
+        f"{r['backend']}, EAS-{r['candidates']} over DPM-Solver-{r['nfe']}, {r['horizon']}-step horizon"
+        f"{_termination_note(r)}): "
         f"env-steps/s vs the authors' way (one Gymnasium env, a jitted per-step policy call): {seq:,.0f}.",
         "",
         "| episodes | env-steps/s | vs sequential | compile s |",

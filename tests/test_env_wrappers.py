@@ -93,3 +93,26 @@ def test_unknown_env_and_options_list_valid_choices():
         envs.make("ant_maze", goal_mode="random")
     with pytest.raises(ValueError, match="valid: .*faithful.*fast"):
         envs.make("hopper", preset="turbo")
+
+
+def test_terminate_when_unhealthy_off_runs_to_the_limit():
+    """Gymnasium's option: a falling hopper is not done, and earns no healthy reward once down."""
+    on = envs.make("hopper", backend="c", episode_length=200)
+    off = envs.make("hopper", backend="c", episode_length=200, terminate_when_unhealthy=False)
+    falls = jnp.ones(3)  # full torque: the hopper is down well within 100 steps
+
+    def run(env):
+        step = jax.jit(env.step)
+        s, dones, rewards = jax.jit(env.reset)(jax.random.PRNGKey(0)), [], []
+        for _ in range(100):
+            s = step(s, falls)
+            dones.append(float(s.done))
+            rewards.append(float(s.reward - s.metrics["reward_forward"] - s.metrics["reward_ctrl"]))
+        return dones, rewards
+
+    d_on, _ = run(on)
+    d_off, healthy = run(off)
+    first = d_on.index(1.0)  # the default env terminates at the fall
+    assert not any(d_off)  # the other never does
+    assert healthy[:first] == pytest.approx([1.0] * first)  # healthy bonus while up
+    assert healthy[first] == pytest.approx(0.0, abs=1e-6)  # and none once unhealthy

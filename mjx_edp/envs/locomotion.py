@@ -44,6 +44,10 @@ class LocomotionConfig:
     self_collisions: bool = True
     episode_length: int = 1000
     reset_noise_scale: float | None = None  # None -> the task's gym value
+    # Gymnasium's option of the same name: False lets every episode run to its time limit (the
+    # healthy reward is then paid only while healthy, as in Gymnasium). Not D4RL's setting; used
+    # by benchmarks that need full-length episodes from an untrained policy.
+    terminate_when_unhealthy: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,8 +158,13 @@ class Locomotion(MjxEnv):
         data = self.pipeline_step(state.data, action)
         forward = (data.qpos[0] - x_before) / self.dt
         ctrl = self._task.ctrl_cost * jnp.sum(jnp.square(action))
-        reward = forward + self._task.healthy_reward - ctrl
-        done = self._terminated(data)
+        unhealthy = self._terminated(data)
+        if self.config.terminate_when_unhealthy:
+            reward = forward + self._task.healthy_reward - ctrl
+            done = unhealthy
+        else:
+            reward = forward + self._task.healthy_reward * (1.0 - unhealthy) - ctrl
+            done = jnp.zeros_like(unhealthy)
         metrics = {"x_position": data.qpos[0], "reward_forward": forward, "reward_ctrl": -ctrl}
         return state.replace(
             data=data,
