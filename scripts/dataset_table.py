@@ -163,6 +163,20 @@ def render() -> str:
         ],
         "```",
         "",
+        "All of them in one 10-minute GPU job, each run stopped by its wall-clock budget right "
+        "after a snapshot (its provenance then records the steps trained and "
+        "`stopped_by_time_budget`): `OUT=/tmp/pol bash scripts/train_policies_gpu.sh 330 270`.",
+        "",
+        "On CPU (slow, but it works: a policy whose `device` above says `cpu` was made this way; "
+        "about 1.5 hours for hopper on 2 cores). Brax SAC with one update per environment step:",
+        "",
+        "```",
+        "python -m mjx_edp.data.generate.train_behaviour hopper --steps 1000000 --snapshots 50 "
+        "--num-envs 8 --grad-updates-per-step 8 --batch-size 256 --eval-steps 20000 --eval-envs 20 "
+        "--checkpoint-dir runs/sac-hopper",
+        "# killed? keep what it saved: the same options plus --from-checkpoints runs/sac-hopper",
+        "```",
+        "",
     ]
     return "\n".join(parts)
 
