@@ -439,3 +439,25 @@ def test_dataset_table(tmp_path, monkeypatch):
     assert "| hopper-medium | not generated (needs policy hopper-medium.npz)" in text
     assert "needs policy antmaze-controller.npz" in text
     assert "train_behaviour walker2d --steps" in text
+
+
+def test_committed_hopper_policies_meet_their_targets():
+    """The committed files are the ones their provenance describes, the recorded scores meet the
+    D4RL targets, and the expert really walks: it stays up for 300 steps in our env."""
+    from pathlib import Path
+
+    root = Path(gen.__file__).parent / "policies"
+    expert, prov_e = policy.load_policy(root / "hopper-expert.npz")
+    _, prov_m = policy.load_policy(root / "hopper-medium.npz")
+    for prov in (prov_e, prov_m):
+        recorded = json.loads((root / f"hopper-{prov['role']}.json").read_text())
+        assert recorded.get("sha256", prov["sha256"]) == prov["sha256"]
+    assert prov_e["normalized"] >= 90 and 30 <= prov_m["normalized"] <= 65
+    assert prov_e["eval"]["actions"] == "sampled"  # scored as the data is collected
+    env = envs.make("hopper", backend="c")
+    step = jax.jit(lambda s: env.step(s, policy.mode_action(expert, s.obs[None])[0]))
+    s = jax.jit(env.reset)(jax.random.PRNGKey(3))
+    for _ in range(300):
+        s = step(s)
+        assert float(s.done) == 0.0
+    assert float(s.data.qpos[0]) > 1.0  # and moved forward
