@@ -16,11 +16,11 @@ run() {  # run NAME LIMIT_S ARGS...: log to $OUT/NAME.log
   timeout "$limit" python3 "$@" 2>&1 | grep --line-buffered -v warp | tee "$OUT/$name.log"
 }
 if [ "$PART" = bench ] || [ "$PART" = all ]; then
-  run train_step_gpu 170 benchmarks/train_step.py --num-seeds 32 --chunks 3 --out "$OUT/train_step_gpu.json"
+  run train_step_gpu 160 benchmarks/train_step.py --num-seeds 32 --chunks 3 --out "$OUT/train_step_gpu.json"
   run env_throughput_gpu_hopper 90 benchmarks/env_throughput.py --envs hopper \
     --batch-sizes 16384,32768 --steps 100 --seconds 2 --native-steps 1000 \
     --out "$OUT/env_throughput_gpu_hopper.json"
-  run env_throughput_gpu_antmaze 110 benchmarks/env_throughput.py --envs ant_maze_bare,ant_maze_large \
+  run env_throughput_gpu_antmaze 150 benchmarks/env_throughput.py --envs ant_maze_bare,ant_maze_large \
     --batch-sizes 16384 --steps 100 --seconds 2 --native-steps 500 \
     --out "$OUT/env_throughput_gpu_antmaze.json"
   run eval_throughput_gpu 120 benchmarks/eval_throughput.py --horizon 1000 --episodes 100,1000 \
