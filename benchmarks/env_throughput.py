@@ -57,11 +57,10 @@ def parse_args(argv=None):
 
 def main(argv=None):
     args = parse_args(argv)
-    if args.host_devices:
-        os.environ["XLA_FLAGS"] = (
-            os.environ.get("XLA_FLAGS", "")
-            + f" --xla_force_host_platform_device_count={args.host_devices}"
-        )
+    if args.host_devices:  # before anything queries a device
+        from mjx_edp.parallel import force_host_devices
+
+        force_host_devices(args.host_devices)
     import jax
     import mujoco
     import numpy as np

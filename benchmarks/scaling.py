@@ -27,6 +27,8 @@ import time
 
 OBS, ACT = 17, 6
 
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(
@@ -49,16 +51,14 @@ def parse_args(argv=None):
 
 def main(argv=None):
     args = parse_args(argv)
-    if args.host_devices:
-        os.environ["XLA_FLAGS"] = (
-            os.environ.get("XLA_FLAGS", "")
-            + f" --xla_force_host_platform_device_count={args.host_devices}"
-        )
+    if args.host_devices:  # before anything queries a device
+        from mjx_edp.parallel import force_host_devices
+
+        force_host_devices(args.host_devices)
     import jax
     import jax.numpy as jnp
     import numpy as np
 
-    sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
     from mjx_edp import parallel
     from mjx_edp.agents import make_agent
     from mjx_edp.data.dataset import Transitions

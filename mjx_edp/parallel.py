@@ -16,6 +16,7 @@ padding, and no device redoing another's work.
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Sequence
 
 import jax
@@ -26,6 +27,13 @@ log = logging.getLogger(__name__)
 
 SEEDS = "seeds"  # training seeds; in evaluation, every policy (checkpoint x seed)
 EPISODES = "episodes"  # evaluation episodes of one policy
+
+
+def force_host_devices(count: int) -> None:
+    """Split the host CPU into `count` XLA devices (to try multi-device code without GPUs).
+    XLA reads the flag when the backend starts, so call this before the first device query."""
+    flag = f"--xla_force_host_platform_device_count={count}"
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip()
 
 
 def _check_partitionable() -> None:
