@@ -19,6 +19,7 @@ from flax import struct
 from mjx_edp.agents.config import TD3BCConfig
 from mjx_edp.agents.updates import gradient_step, make_optimizer, polyak, transform_reward
 from mjx_edp.data.dataset import Transitions
+from mjx_edp.diffusion import samplers
 from mjx_edp.diffusion.networks import Actor, Critic
 
 
@@ -80,8 +81,33 @@ def _norm(state: TD3BCState, obs: jax.Array) -> jax.Array:
 def act(
     state: TD3BCState, obs: jax.Array, key: jax.Array = None, sampling_config=None
 ) -> jax.Array:
-    """The deterministic policy; `key` and `sampling_config` are accepted for a common interface."""
-    return _nets(state.config, state.act_dim)[0].apply(state.actor, _norm(state, obs))
+    """The deterministic policy pi(s); with `sampling_config.num_candidates` N > 1, EAS over
+    Gaussian perturbations of it (the paper's Table 6 "TD3+EAS", appendix C.3).
+
+    Candidates: pi(s) and N - 1 draws pi(s) + clip(policy_noise * eps, +-noise_clip), clipped to
+    the action box; one is picked by Alg. 2 (`samplers.energy_based_selection`, p ∝ exp(min(Q1,
+    Q2) / T)). Why this noise: it is TD3's target-policy smoothing noise, the neighbourhood of
+    pi(s) the critics were trained on (Eqn 14), so Q ranks the candidates where it was fitted;
+    keeping pi(s) itself among them lets EAS fall back to the plain policy. The paper does not
+    say how its TD3 candidates were drawn: this is our choice. `sampling_config` None (what
+    training-time evaluation passes for TD3+BC) or N = 1: pi(s), as before.
+    """
+    actor, critic = _nets(state.config, state.act_dim)
+    obs_n = _norm(state, obs)
+    a = actor.apply(state.actor, obs_n)
+    n = 1 if sampling_config is None else sampling_config.num_candidates
+    if n <= 1:
+        return a
+    cfg = state.config
+    k_noise, k_select = jax.random.split(key)
+    eps = jax.random.normal(k_noise, (n - 1,) + a.shape, a.dtype)
+    noise = jnp.clip(cfg.policy_noise * eps, -cfg.noise_clip, cfg.noise_clip)
+    cands = jnp.concatenate([a[None], jnp.clip(a[None] + noise, -1.0, 1.0)])
+    flat = cands.reshape(n, -1, state.act_dim)  # (N, rows, A), any leading obs axes as rows
+    obs_flat = jnp.broadcast_to(obs_n.reshape(-1, obs_n.shape[-1]), flat.shape[:2] + obs.shape[-1:])
+    q = critic(state.critic, obs_flat, flat).min(0)  # (N, rows)
+    chosen = samplers.energy_based_selection(k_select, flat, q, sampling_config.eas_temperature)
+    return chosen.reshape(a.shape)
 
 
 def update(state: TD3BCState, batch: Transitions, key: jax.Array):

@@ -1,0 +1,150 @@
+"""`python -m mjx_edp.experiments run TABLE ...` and `python -m mjx_edp.experiments report`.
+
+    run TABLE [--steps N] [--seeds 3] [--episodes 100] [--eval-every 10000]
+              [--only DATASET_OR_ALGO ...] [--root runs/experiments] [--metrics results/metrics]
+              [--set KEY=VALUE ...] [--generate] [--time-budget SECONDS] [--dry-run]
+              [--no-progress]
+    report    [--metrics results/metrics] [--out docs/RESULTS.md] [--figures docs/results]
+              [--trajectories RUN_DIR ...] [--trajectory-episodes 10]
+
+TABLE: locomotion | antmaze | table6 | ablations | all (`mjx_edp.experiments.tables`). `run`
+trains / evaluates every cell not yet summarised, one after another, resuming an interrupted
+run; `--dry-run` only prints what it would do. `--set` overrides any RunConfig key for every
+cell (`--set train.chunk=500 --set algo.hidden=[64,64]`), recorded in the summaries.
+`--time-budget` ends a command with a wall-clock limit cleanly: no cell starts after it, and a
+training run stops right after its next checkpoint, so the same command resumes there. Exit
+status: 0 all done, 1 some cells not run (missing data, a diverged run), 2 a bad argument,
+3 stopped by the time budget (run it again).
+
+`all` runs every table with each evaluation cell right after its training cell, while that
+run's checkpoints are surely on the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from pathlib import Path
+
+from mjx_edp.experiments.tables import ALL, TABLES, PlanError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m mjx_edp.experiments", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run (or resume) a table's cells")
+    r.add_argument("table", help=f"one of {[*TABLES, ALL]}")
+    r.add_argument("--steps", type=int, default=None, help="default: the paper's (2M / 1M)")
+    r.add_argument("--seeds", type=int, default=3)
+    r.add_argument("--episodes", type=int, default=100)
+    r.add_argument("--eval-every", type=int, default=10_000)
+    r.add_argument("--only", nargs="+", default=[], metavar="DATASET_OR_ALGO")
+    r.add_argument("--root", default="runs/experiments")
+    r.add_argument("--metrics", default="results/metrics")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides")
+    r.add_argument("--generate", action="store_true", help="generate missing datasets")
+    r.add_argument("--dry-run", action="store_true")
+    r.add_argument("--no-progress", action="store_true")
+    r.add_argument(
+        "--time-budget",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="start no cell after it; stop a training run at its next checkpoint past it",
+    )
+    g = sub.add_parser("report", help="write docs/RESULTS.md from the summaries")
+    g.add_argument("--metrics", default="results/metrics")
+    g.add_argument("--out", default="docs/RESULTS.md")
+    g.add_argument("--figures", default="docs/results")
+    g.add_argument("--datasets-md", default="docs/datasets.md")
+    g.add_argument("--trajectories", nargs="+", default=[], metavar="RUN_DIR")
+    g.add_argument("--trajectory-episodes", type=int, default=10)
+    return p
+
+
+def _settings(args):
+    from mjx_edp.experiments.runner import ExperimentError, Settings, as_json
+
+    overrides = []
+    for item in args.overrides:
+        if "=" not in item:
+            raise ExperimentError(f"--set {item!r}: expected KEY=VALUE")
+        key, value = item.split("=", 1)
+        overrides.append((key, as_json(value)))
+    for name in ("steps", "seeds", "episodes", "eval_every"):
+        v = getattr(args, name)
+        if v is not None and v <= 0:
+            raise ExperimentError(f"--{name.replace('_', '-')}={v}: must be positive")
+    return Settings(
+        steps=args.steps,
+        seeds=args.seeds,
+        episodes=args.episodes,
+        eval_every=args.eval_every,
+        root=args.root,
+        metrics=args.metrics,
+        overrides=tuple(overrides),
+        generate=args.generate,
+        progress=not args.no_progress,
+        time_budget=args.time_budget,
+    )
+
+
+def cmd_run(args) -> int:
+    from mjx_edp.experiments import runner
+    from mjx_edp.experiments.tables import select
+
+    cells = select(args.table, args.only)
+    settings = _settings(args)
+    if args.dry_run:
+        print(runner.describe_plan(runner.plan(cells, settings)))
+        return 0
+    report = runner.run(cells, settings)
+    if report.stopped:
+        return 3
+    return 1 if report.failed else 0
+
+
+def cmd_report(args) -> int:
+    from mjx_edp.experiments import figures, report
+
+    sums = report.load_summaries(args.metrics)
+    out = Path(args.out)
+    fig_dir = Path(args.figures)
+    for run_dir in args.trajectories:
+        print(f"wrote {figures.trajectories(run_dir, fig_dir, args.trajectory_episodes)}")
+    made = {}
+    for family in ("locomotion", "antmaze"):
+        path = figures.learning_curves(
+            sums.get(family, {}), family, fig_dir / f"learning_curves_{family}.png"
+        )
+        if path is not None:
+            made[family] = os.path.relpath(path, out.parent)
+    trajs = [os.path.relpath(p, out.parent) for p in sorted(fig_dir.glob("trajectories_*.png"))]
+    text = report.render(sums, report.behaviour_scores(sums, args.datasets_md), made, trajs)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(f"wrote {out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    for noisy in ("absl", "jax", "orbax"):
+        logging.getLogger(noisy).setLevel(logging.WARNING)
+    from mjx_edp.data.errors import DatasetError
+    from mjx_edp.experiments.runner import ExperimentError
+    from mjx_edp.train.checkpoint import CheckpointError
+    from mjx_edp.train.config import ConfigError
+
+    try:
+        return cmd_run(args) if args.command == "run" else cmd_report(args)
+    except (PlanError, ExperimentError, ConfigError, CheckpointError, DatasetError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,398 @@
+"""`docs/RESULTS.md` from the committed summaries only (`results/metrics/<table>/*.json`).
+
+Every table cell without a summary shows "—" (not run), and the header says how many cells are
+measured. The output depends on the summaries alone (no clock, no run directories), so it is
+reproducible: regenerate it after committing new summaries. The behaviour data's score comes
+from the summaries (measured when the cell ran), else from the committed `docs/datasets.md`.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from mjx_edp.experiments import paper
+from mjx_edp.experiments.tables import (
+    ALGO_LABELS,
+    ANTMAZE_ALGOS,
+    ANTMAZE_DATASETS,
+    EAS_ALGO,
+    INIT_NOISE_SCALES,
+    LOCOMOTION_ALGOS,
+    LOCOMOTION_DATASETS,
+    POLICY_SCALES,
+    TABLES,
+    noise_name,
+    tau_name,
+)
+
+DASH = "—"
+Summaries = dict[str, dict[str, dict]]  # table -> cell key -> summary
+
+
+def load_summaries(metrics_root: str | Path) -> Summaries:
+    out: Summaries = {}
+    root = Path(metrics_root)
+    for table in TABLES:
+        d = root / table
+        files = sorted(d.glob("*.json")) if d.is_dir() else []
+        out[table] = {f.stem: json.loads(f.read_text()) for f in files}
+    return out
+
+
+def _get(sums: Summaries, table: str, dataset: str, algo: str) -> dict | None:
+    return sums.get(table, {}).get(f"{dataset}__{algo}")
+
+
+def ms(stat: dict | None) -> str:
+    """'mean ± std' over seeds of a summary statistic, or — when not run."""
+    if stat is None:
+        return DASH
+    return f"{stat['mean']:.1f} ± {stat['std']:.1f}"
+
+
+def _num(x: float | None) -> str:
+    return DASH if x is None else f"{x:.1f}"
+
+
+def behaviour_scores(sums: Summaries, datasets_md: str | Path | None) -> dict[str, float]:
+    """Normalized score of each dataset's own episodes: from the summaries, else the committed
+    dataset table's `normalized` column."""
+    out: dict[str, float] = {}
+    if datasets_md is not None and Path(datasets_md).is_file():
+        for line in Path(datasets_md).read_text().splitlines():
+            cols = [c.strip() for c in line.strip().strip("|").split("|")]
+            if len(cols) >= 5 and re.fullmatch(r"-?\d+(\.\d+)?", cols[4] or "x"):
+                out[cols[0]] = float(cols[4])
+    for table in sums.values():
+        for s in table.values():
+            info = s.get("dataset_info") or {}
+            if info.get("normalized_score") is not None:
+                out[s["dataset"]] = float(info["normalized_score"])
+    return out
+
+
+# --------------------------------------------------------------------------- sections
+
+
+def _own(sums: Summaries, table: str) -> list[dict]:
+    """The summaries of a table's own cells (files of cells not in the plan are ignored)."""
+    keys = [c.key for c in TABLES[table] if c.table == table]
+    return [sums[table][k] for k in keys if k in sums.get(table, {})]
+
+
+def _count(sums: Summaries, table: str) -> tuple[int, int]:
+    return len(_own(sums, table)), sum(c.table == table for c in TABLES[table])
+
+
+def _values(sums: Summaries, table: str, field: str) -> str:
+    vals = sorted({json.dumps(s.get(field), sort_keys=True) for s in _own(sums, table)})
+    if not vals:
+        return DASH
+    shown = ", ".join(f"{json.loads(v):,}" if v.isdigit() else v for v in vals)
+    return shown if len(vals) == 1 else f"**mixed: {shown}**"
+
+
+def protocol_section(sums: Summaries) -> list[str]:
+    lines = [
+        "| table | cells measured | steps per run | seeds | episodes per evaluation | "
+        "evaluated every (steps) |",
+        "|---|---:|---|---|---|---|",
+    ]
+    for table in TABLES:
+        n, total = _count(sums, table)
+        lines.append(
+            f"| {table} | {n} / {total} | {_values(sums, table, 'steps')} | "
+            f"{_values(sums, table, 'seeds')} | {_values(sums, table, 'episodes')} | "
+            f"{_values(sums, table, 'eval_every')} |"
+        )
+    samplers = sorted(
+        {
+            json.dumps(s.get("sampling"), sort_keys=True)
+            for t in ("locomotion", "antmaze")
+            for s in _own(sums, t)
+            if s.get("sampling")
+        }
+    )
+    lines += ["", "Evaluation samplers of the diffusion policies (training cells):"]
+    lines += [f"- `{v}`" for v in samplers] or [f"- {DASH} (nothing measured yet)"]
+    return lines
+
+
+def table5_section(sums: Summaries, table: str, behaviour: dict[str, float]) -> list[str]:
+    datasets = LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS
+    algos = LOCOMOTION_ALGOS if table == "locomotion" else ANTMAZE_ALGOS
+    lines = [
+        f"| dataset | behaviour data | algorithm | RAT (ours) | OMS (ours) | "
+        f"RAT ({paper.D4RL_LABEL}) | OMS ({paper.D4RL_LABEL}) |",
+        "|---|---:|---|---:|---:|---:|---:|",
+    ]
+    for d in datasets:
+        for a in algos:
+            s = _get(sums, table, d, a)
+            ref = paper.table5(d, a) or (None, None)
+            lines.append(
+                f"| {d} | {_num(behaviour.get(d))} | {ALGO_LABELS[a]} | "
+                f"{ms(s and s['rat'])} | {ms(s and s['oms'])} | {_num(ref[0])} | {_num(ref[1])} |"
+            )
+    lines += [
+        "",
+        "Averages over the datasets (means of the per-dataset means; ours only once every "
+        "dataset of the row is measured):",
+        "",
+        f"| algorithm | RAT (ours) | OMS (ours) | measured | RAT ({paper.D4RL_LABEL}) | "
+        f"OMS ({paper.D4RL_LABEL}) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for a in algos:
+        found = [_get(sums, table, d, a) for d in datasets]
+        got = [s for s in found if s is not None]
+        full = len(got) == len(datasets)
+        rat = _num(np.mean([s["rat"]["mean"] for s in got])) if full else DASH
+        oms = _num(np.mean([s["oms"]["mean"] for s in got])) if full else DASH
+        refs = [paper.table5(d, a) for d in datasets]
+        p_rat = _num(np.mean([r[0] for r in refs])) if all(refs) else DASH
+        p_oms = (
+            _num(np.mean([r[1] for r in refs]))
+            if all(r and r[1] is not None for r in refs)
+            else DASH
+        )
+        lines.append(
+            f"| {ALGO_LABELS[a]} | {rat} | {oms} | {len(got)}/{len(datasets)} | {p_rat} | {p_oms} |"
+        )
+    return lines
+
+
+def table6_section(sums: Summaries) -> list[str]:
+    cols = (("locomotion", "td3bc"), ("table6", EAS_ALGO), ("locomotion", "edp_td3"))
+    head = " | ".join(f"{ALGO_LABELS[a]} (ours)" for _, a in cols)
+    ref_head = " | ".join(f"{ALGO_LABELS[a]} ({paper.D4RL_LABEL})" for _, a in cols)
+    lines = [f"| dataset | {head} | {ref_head} |", "|---|" + "---:|" * 6]
+    ours: dict[str, list[float]] = {a: [] for _, a in cols}
+    for d in LOCOMOTION_DATASETS:
+        cells = []
+        for t, a in cols:
+            s = _get(sums, t, d, a)
+            cells.append(ms(s and s["rat"]))
+            if s is not None:
+                ours[a].append(s["rat"]["mean"])
+        refs = [_num(paper.TABLE6[d][a]) for _, a in cols]
+        lines.append(f"| {d} | {' | '.join(cells)} | {' | '.join(refs)} |")
+    n = len(LOCOMOTION_DATASETS)
+    avg = [_num(np.mean(ours[a])) if len(ours[a]) == n else DASH for _, a in cols]
+    ref_avg = [_num(np.mean([paper.TABLE6[d][a] for d in LOCOMOTION_DATASETS])) for _, a in cols]
+    lines.append(f"| **average** | {' | '.join(avg)} | {' | '.join(ref_avg)} |")
+    return lines
+
+
+def ablation_section(sums: Summaries) -> list[str]:
+    lines: list[str] = []
+    for title, values, name in (
+        ("Policy scaling tau (C.4, Fig. 6)", POLICY_SCALES, tau_name),
+        ("Initial-noise scale (C.4, Fig. 7)", INIT_NOISE_SCALES, noise_name),
+    ):
+        lines += [
+            f"### {title}",
+            "",
+            "| dataset | " + " | ".join(f"{v:g}" for v in values) + " |",
+            "|---|" + "---:|" * len(values),
+        ]
+        for d in LOCOMOTION_DATASETS:
+            row = [ms((_get(sums, "ablations", d, name(v)) or {}).get("rat")) for v in values]
+            lines.append(f"| {d} | " + " | ".join(row) + " |")
+        lines.append("")
+    return lines
+
+
+def cost_section(sums: Summaries) -> list[str]:
+    lines = [
+        "| table | cells measured | device(s) | device-hours | wall (h) | compile (h) | "
+        "median train it/s per algorithm |",
+        "|---|---:|---|---:|---:|---:|---|",
+    ]
+    for table in TABLES:
+        got = _own(sums, table)
+        if not got:
+            lines.append(f"| {table} | 0 | {DASH} | {DASH} | {DASH} | {DASH} | {DASH} |")
+            continue
+        costs = [s["cost"] for s in got]
+        kinds = sorted({f"{c.get('device_kind')} x{c.get('device_count')}" for c in costs})
+        its: dict[str, list[float]] = {}
+        for s in got:
+            if s["cost"].get("train_iterations_per_s"):
+                its.setdefault(s["algo"], []).append(s["cost"]["train_iterations_per_s"])
+        rates = ", ".join(f"{ALGO_LABELS.get(a, a)} {np.median(v):.0f}" for a, v in its.items())
+        lines.append(
+            f"| {table} | {len(got)} | {', '.join(kinds)} | "
+            f"{sum(c['device_hours'] for c in costs):.2f} | "
+            f"{sum(c['wall_s'] for c in costs) / 3600:.2f} | "
+            f"{sum(c['compile_s'] for c in costs) / 3600:.2f} | {rates or DASH} |"
+        )
+    lines += ["", *cell_cost_rows(sums)]
+    lines += [
+        "",
+        "Device-hours: (wall + compile time) x devices of each run, summed; on CPU the same "
+        "product counts CPU-device time, not GPU-hours. Wall time of a training run includes "
+        "its evaluations. Evaluation cells (Table 6's EAS, ablations) only evaluate.",
+        "",
+        "Paper (C.5, walker2d-medium-expert, the authors' GPU): TD3+BC 689 it/s, EDP 412 it/s.",
+    ]
+    return lines
+
+
+def cell_cost_rows(sums: Summaries) -> list[str]:
+    """One row per measured cell, in plan order."""
+    rows = []
+    for table in TABLES:
+        for s in _own(sums, table):
+            c = s["cost"]
+            its = c.get("train_iterations_per_s")
+            rows.append(
+                f"| {table} | {s['dataset']} | {ALGO_LABELS.get(s['algo'], s['algo'])} | "
+                f"{DASH if its is None else f'{its:.0f}'} | {c['wall_s'] / 60:.1f} | "
+                f"{c['compile_s'] / 60:.1f} | {c['device_hours']:.3f} | "
+                f"{c.get('device_kind')} x{c.get('device_count')} |"
+            )
+    if not rows:
+        return []
+    head = [
+        "| table | dataset | algorithm | train it/s | wall (min) | compile (min) | "
+        "device-hours | device |",
+        "|---|---|---|---:|---:|---:|---:|---|",
+    ]
+    return head + rows
+
+
+def _family_average(sums: Summaries, table: str, algo: str, metric: str) -> float | None:
+    datasets = LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS
+    got = [_get(sums, table, d, algo) for d in datasets]
+    if any(s is None for s in got):
+        return None
+    return float(np.mean([s[metric]["mean"] for s in got]))
+
+
+def headline_section(sums: Summaries) -> list[str]:
+    """The issue's two expectations, ours beside the paper's (— until a row is complete)."""
+    td3 = _family_average(sums, "locomotion", "edp_td3", "rat")
+    bc = _family_average(sums, "locomotion", "td3bc", "rat")
+    lines = [
+        f"- Gym locomotion, RAT averaged over the 9 datasets: EDP-TD3 {_num(td3)} vs TD3+BC "
+        f"{_num(bc)} (paper: 85.5 vs 69.7).",
+        "- Ant-maze, RAT (OMS) averaged over the 6 datasets, the paper's most stable being "
+        "EDP-IQL at 73.4 (89.2 as printed): "
+        + ", ".join(
+            f"{ALGO_LABELS[a]} {_num(_family_average(sums, 'antmaze', a, 'rat'))} "
+            f"({_num(_family_average(sums, 'antmaze', a, 'oms'))})"
+            for a in ANTMAZE_ALGOS
+        )
+        + ".",
+    ]
+    return lines
+
+
+def table4_section() -> list[str]:
+    labels = paper.TABLE4_LABELS
+    lines = [
+        "| dataset | " + " | ".join(labels.values()) + " |",
+        "|---|" + "---:|" * len(labels),
+    ]
+    for d, row in paper.TABLE4.items():
+        lines.append(f"| {d} | " + " | ".join(_num(row[k]) for k in labels) + " |")
+    return lines
+
+
+def render(
+    sums: Summaries,
+    behaviour: dict[str, float],
+    figures: dict[str, str] | None = None,
+    trajectories: list[str] | None = None,
+) -> str:
+    figures = figures or {}
+    measured = sum(_count(sums, t)[0] for t in TABLES)
+    total = sum(_count(sums, t)[1] for t in TABLES)
+    written = sorted(s.get("written", "") for t in TABLES for s in _own(sums, t))
+    out = [
+        "# Results: the paper's tables on our regenerated datasets",
+        "",
+        "Made by `python -m mjx_edp.experiments report` from the committed summaries in "
+        f"`results/metrics/` ({measured} of {total} cells measured"
+        + (f", latest summary {written[-1]}" if written else "")
+        + "); run the tables with `python -m mjx_edp.experiments run TABLE`. "
+        f"A {DASH} is a cell not run yet.",
+        "",
+        "**Ours and the paper's are different datasets.** Our numbers are on the MJX datasets "
+        "this repository regenerates (`docs/datasets.md`, column *behaviour data*: the D4RL "
+        "normalized score of the dataset's own episodes); the paper's are on D4RL's "
+        "(gym `-v2`, ant-maze `-v0`, 10 evaluation episodes), transcribed from its appendix "
+        "(`mjx_edp/experiments/paper.py`) for orientation only.",
+        "",
+        "Scores are D4RL normalized (x100; ant-maze: 100 x success rate). Per seed, RAT is the "
+        "mean of the last 10 evaluations and OMS the best evaluation (SPEC §1.6); shown as mean "
+        "± std over seeds.",
+        "",
+        "## What the paper leads us to expect",
+        "",
+        *headline_section(sums),
+        "",
+        "## Protocol",
+        "",
+        *protocol_section(sums),
+        "",
+        "## Table 5: gym locomotion",
+        "",
+        *table5_section(sums, "locomotion", behaviour),
+        "",
+        "The paper gives no OMS for TD3+BC (its RAT is Table 6's) and no diffusion-BC row.",
+        "",
+        "## Table 5: ant-maze",
+        "",
+        *table5_section(sums, "antmaze", behaviour),
+        "",
+        "## Table 6 analogue: TD3+BC, TD3+BC with EAS at evaluation, EDP-TD3 (RAT)",
+        "",
+        *table6_section(sums),
+        "",
+        "TD3+BC + EAS: the TD3+BC runs' last 10 checkpoints evaluated with EAS over "
+        "`sampling.num_candidates` candidates (50 unless the summaries say otherwise): pi(s) "
+        "and Gaussian perturbations of it with TD3's smoothing noise (`mjx_edp.agents.td3bc."
+        "act`; the paper does not say how it drew them). RAT is their mean.",
+        "",
+        "## C.4 ablations (EDP-TD3 checkpoints re-evaluated, no EAS)",
+        "",
+        "RAT over the last 10 checkpoints of each EDP-TD3 run, evaluated with the batched "
+        "checkpoint evaluator with one sampler setting changed and EAS off (C.4 compares these "
+        "methods with EAS); tau = 1 and noise 1 are both the unchanged sampler without EAS. "
+        "The paper shows these only as figures (best at tau = 1; zero initial noise best in "
+        "most cases).",
+        "",
+        *ablation_section(sums),
+        "## Learning curves",
+        "",
+    ]
+    if figures:
+        out += [f"![{family}]({path})" for family, path in sorted(figures.items())] + [""]
+    else:
+        out += [f"{DASH} (no training cell measured yet)", ""]
+    out += ["## Ant-maze trajectories", ""]
+    if trajectories:
+        out += [f"![{Path(p).stem}]({p})" for p in trajectories] + [""]
+    else:
+        out += [
+            f"{DASH} (none yet: `python -m mjx_edp.experiments report --trajectories RUN_DIR ...`, "
+            "one ant-maze run per maze)",
+            "",
+        ]
+    out += [
+        "## Cost",
+        "",
+        *cost_section(sums),
+        "",
+        f"## Reference: the paper's Table 4 (OMS, {paper.D4RL_LABEL})",
+        "",
+        *table4_section(),
+        "",
+    ]
+    return "\n".join(out)

@@ -1,0 +1,192 @@
+"""The small committed record of one finished cell: `results/metrics/<table>/<dataset>__<algo>.json`.
+
+It holds what the report needs and nothing a run directory is needed for: the run's length and
+evaluation protocol, per-seed evaluation curves (training cells) or per-checkpoint per-seed scores
+(evaluation cells), RAT and OMS per seed (`mjx_edp.eval.metrics`), the sampler settings, the
+behaviour data's own score, and the cost (it/s, wall and compile time, device, device-hours) with
+the git revision. Run directories (checkpoints) stay out of git; these files go in.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mjx_edp.eval import metrics as em
+from mjx_edp.experiments.tables import Cell
+from mjx_edp.train import checkpoint as ck
+from mjx_edp.train import runinfo
+from mjx_edp.train.sinks import read_metrics
+
+SCHEMA = 1
+
+
+def summary_path(metrics_root: str | Path, cell: Cell) -> Path:
+    return Path(metrics_root) / cell.table / f"{cell.key}.json"
+
+
+def read_summary(path: str | Path) -> dict | None:
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError:  # a file cut by a kill: treat the cell as not done
+        return None
+
+
+def write_summary(path: str | Path, summary: dict) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
+    tmp.replace(path)
+    return path
+
+
+def seed_stats(per_seed) -> dict[str, Any]:
+    v = np.asarray(per_seed, np.float64)
+    return {"per_seed": [float(x) for x in v], "mean": float(v.mean()), "std": float(v.std())}
+
+
+def eval_history(run_dir: Path) -> tuple[list[int], list[list[float]], int | None]:
+    """(evaluation steps, per-evaluation per-seed scores, checkpoint step) from the run's latest
+    checkpoint, which carries the whole history (metrics.jsonl holds only seed means)."""
+    if not ck.checkpoint_dir(run_dir).is_dir():
+        return [], [], None
+    mngr = ck.Checkpointer(run_dir, read_only=True)
+    try:
+        step = mngr.latest_step()
+        if step is None:
+            return [], [], None
+        meta = mngr.read_meta(step)
+    finally:
+        mngr.close()
+    return [int(s) for s in meta["eval_steps"]], meta["eval_history"], int(step)
+
+
+def train_cost(run_dir: Path) -> dict[str, Any]:
+    """Throughput and time of every session of a run (`run_info.json`, `metrics.jsonl`)."""
+    info = json.loads((run_dir / "run_info.json").read_text())
+    sessions = info.get("sessions", [])
+    run_s = sum(float(s.get("run_s", 0.0)) for s in sessions)
+    compile_s = sum(sum(s.get("compile_s", {}).values()) for s in sessions)
+    rows = read_metrics(run_dir)
+    its = [r["train/iterations_per_s"] for r in rows if r.get("train/iterations_per_s")]
+    eval_s = sum(r.get("eval/seconds") or 0.0 for r in rows)
+    device = info.get("device", {})
+    return {
+        "train_iterations_per_s": float(np.median(its)) if its else None,
+        "wall_s": round(run_s, 3),  # training + evaluations, without compiling
+        "eval_s": round(eval_s, 3),
+        "compile_s": round(compile_s, 3),
+        "sessions": len(sessions),
+        **_device_cost(device, run_s + compile_s),
+        "parallel": sessions[-1].get("parallel") if sessions else None,
+    }
+
+
+def _device_cost(device: dict, seconds: float) -> dict[str, Any]:
+    count = int(device.get("count") or 1)
+    return {
+        "device_kind": device.get("device_kind"),
+        "backend": device.get("backend"),
+        "device_count": count,
+        # GPU-hours on accelerators; on CPU the same product, reported as CPU time.
+        "device_hours": round(seconds * count / 3600.0, 5),
+    }
+
+
+def dataset_info(name: str) -> dict[str, Any] | None:
+    """The behaviour data's size and D4RL normalized score, for context beside the results."""
+    from mjx_edp.data.__main__ import info
+    from mjx_edp.data.errors import DatasetError
+
+    try:
+        s = info(name)
+    except (DatasetError, OSError, KeyError, ValueError):
+        return None
+    keys = ("transitions", "episodes", "normalized_score", "mean_episode_return", "source")
+    out = {k: s.get(k) for k in keys}
+    if "success_rate" in s:
+        out["success_rate"] = s["success_rate"]
+    return out
+
+
+def _common(cell: Cell, cfg_dict: dict, sampling: dict | None) -> dict[str, Any]:
+    return {
+        "schema": SCHEMA,
+        "table": cell.table,
+        "dataset": cell.dataset,
+        "algo": cell.algo,
+        "kind": cell.kind,
+        "family": cell.family,
+        "steps": int(cfg_dict["train"]["steps"]),
+        "seeds": int(cfg_dict["num_seeds"]),
+        "eval_every": int(cfg_dict["eval"]["every"]),
+        "sampling": sampling,
+        "git": runinfo.git_revision(),
+        "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+
+
+def train_summary(
+    cell: Cell, cfg, run_dir: Path, sampling: dict | None, data: dict | None
+) -> dict[str, Any]:
+    """Summary of a finished training run (`cfg`: its resolved RunConfig)."""
+    steps, history, _ = eval_history(run_dir)
+    h = np.asarray(history, np.float64).reshape(len(steps), -1)
+    cfg_dict = cfg.to_dict()
+    return {
+        **_common(cell, cfg_dict, sampling),
+        "episodes": int(cfg.eval.episodes),
+        "eval_steps": steps,
+        "eval_per_seed": h.tolist(),  # (evaluations, seeds)
+        "rat": seed_stats(em.rat(h)),
+        "oms": seed_stats(em.oms(h)),
+        "rat_window": em.RAT_WINDOW,
+        "dataset_info": data,
+        "cost": train_cost(run_dir),
+        "run_dir": str(run_dir),
+        "config": cfg_dict,
+    }
+
+
+def eval_summary(
+    cell: Cell,
+    cfg,
+    source_dir: Path,
+    steps: list[int],
+    scores: np.ndarray,
+    sampling: dict | None,
+    timing: dict,
+    episodes: int,
+) -> dict[str, Any]:
+    """Summary of an evaluation cell: `scores` (checkpoints, seeds, episodes) of the source run's
+    last checkpoints; RAT = the mean over those checkpoints (the training run's RAT window)."""
+    per_seed = np.asarray(scores, np.float64).mean(-1)  # (checkpoints, seeds)
+    return {
+        **_common(cell, cfg.to_dict(), sampling),
+        "episodes": int(episodes),
+        "source": {
+            "table": cell.source.table,
+            "algo": cell.source_algo,
+            "run_dir": str(source_dir),
+        },
+        "sampling_overrides": dict(cell.sampling),
+        "checkpoint_steps": [int(s) for s in steps],
+        "scores_per_seed": per_seed.tolist(),
+        "rat": seed_stats(em.rat(per_seed)),
+        "final": seed_stats(per_seed[-1]),
+        "cost": {
+            "compile_s": round(timing["compile_s"], 3),
+            "wall_s": round(timing["run_s"], 3),
+            "env_steps": timing["env_steps"],
+            **_device_cost(runinfo.device(), timing["compile_s"] + timing["run_s"]),
+        },
+        "config": cfg.to_dict(),  # the source run's
+    }

@@ -1,0 +1,120 @@
+"""Evaluation cells: a trained cell's saved checkpoints evaluated again with other sampler
+settings, in one compiled program over checkpoints x seeds x episodes, without retraining.
+
+Which checkpoints: the last `RAT_WINDOW` (10) of the run, i.e. the evaluations RAT averages over
+(the training cells keep exactly those: `train.keep_checkpoints` = 10), with the training run's
+own evaluation keys, so a variant equal to the training sampler scores as training did.
+
+- C.4 ablations go through the batched checkpoint evaluator (`mjx_edp.eval.batch.evaluate_runs`)
+  with the run's `sampling.*` section overridden.
+- TD3+BC with EAS (Table 6) needs a sampler the run's config cannot name: TD3+BC's evaluation
+  sampler is None (a deterministic actor, `setup.eval_sampling`). `evaluate_with_sampling` is
+  `evaluate_runs` for one run with the sampler given explicitly; `td3bc.act` reads only its
+  `num_candidates` and `eas_temperature` (its docstring says how the candidates are drawn).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import numpy as np
+
+from mjx_edp import parallel
+from mjx_edp.diffusion.samplers import SamplingConfig
+from mjx_edp.eval import batch
+from mjx_edp.eval import metrics as em
+from mjx_edp.eval.evaluator import make_evaluator, over_policies
+from mjx_edp.train import checkpoint as ck
+from mjx_edp.train.config import RunConfig
+from mjx_edp.train.setup import build_agent, build_env, eval_sampling
+
+
+def last_checkpoints(run_dir, window: int = em.RAT_WINDOW) -> list[int]:
+    if not ck.checkpoint_dir(run_dir).is_dir():
+        return []
+    mngr = ck.Checkpointer(run_dir, read_only=True)
+    try:
+        return mngr.steps()[-window:]
+    finally:
+        mngr.close()
+
+
+def with_sampling(cfg: RunConfig, overrides: dict) -> RunConfig:
+    return dataclasses.replace(cfg, sampling=dataclasses.replace(cfg.sampling, **overrides))
+
+
+def eas_sampling(cfg: RunConfig) -> SamplingConfig:
+    """TD3+BC's EAS settings: the run's N and temperature (50 and 1 by default, as for EDP)."""
+    return SamplingConfig(
+        num_candidates=cfg.sampling.num_candidates, eas_temperature=cfg.sampling.eas_temperature
+    )
+
+
+def eas_record(cfg: RunConfig) -> dict:
+    """What a TD3+BC + EAS summary records as its sampler (only these fields are used)."""
+    agent = build_agent(cfg).config
+    return {
+        "method": "eas_over_gaussian_perturbations",
+        "num_candidates": cfg.sampling.num_candidates,
+        "eas_temperature": cfg.sampling.eas_temperature,
+        "candidates": f"pi(s) and pi(s) + clip({agent.policy_noise:g} N(0, I), "
+        f"+-{agent.noise_clip:g}), clipped to [-1, 1]",
+    }
+
+
+def default_backend() -> str:
+    return "c" if jax.default_backend() == "cpu" else "mjx"
+
+
+def evaluate_overridden(
+    run: batch.RunCheckpoints, overrides: dict, episodes: int, backend: str | None = None
+) -> tuple[np.ndarray, dict, dict | None]:
+    """(scores (ckpts, seeds, episodes), timing, sampler used) with `sampling.*` overridden."""
+    cfg = with_sampling(run.config, overrides)
+    results, timing = batch.evaluate_runs(
+        [dataclasses.replace(run, config=cfg)], episodes, None, backend or default_backend()
+    )
+    sampling = eval_sampling(cfg, build_agent(cfg))
+    return results[0]["scores"], timing, _plain(sampling)
+
+
+def evaluate_with_sampling(
+    run: batch.RunCheckpoints,
+    sampling: SamplingConfig | None,
+    episodes: int,
+    backend: str | None = None,
+) -> tuple[np.ndarray, dict]:
+    """As `evaluate_overridden`, with the sampler given instead of taken from the config."""
+    cfg = run.config
+    agent = build_agent(cfg)
+    env = build_env(cfg, backend=backend or default_backend())
+    states = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), run.states)
+    keys = batch.policy_keys(run, None)
+    n = int(keys.shape[0])
+    mesh = parallel.make_mesh(n, episodes)
+    evaluate = make_evaluator(
+        env, agent.act, sampling, episodes, policy_block=cfg.eval.policy_block, mesh=mesh
+    )
+    states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
+    t = time.perf_counter()
+    fn = over_policies(evaluate, mesh).lower(states, keys).compile()
+    compile_s = time.perf_counter() - t
+    t = time.perf_counter()
+    out = jax.device_get(fn(states, keys))
+    run_s = time.perf_counter() - t
+    shape = (len(run.steps), n // len(run.steps))
+    returns = np.asarray(out["returns"]).reshape(shape + (episodes,))
+    timing = {
+        "compile_s": compile_s,
+        "run_s": run_s,
+        "env_steps": float(np.sum(out["lengths"])),
+        "programs": 1,
+        "meshes": [dict(mesh.shape)],
+    }
+    return em.episode_scores(cfg.env.name, returns), timing
+
+
+def _plain(sampling: SamplingConfig | None) -> dict | None:
+    return None if sampling is None else dataclasses.asdict(sampling)

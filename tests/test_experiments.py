@@ -1,0 +1,408 @@
+"""The experiment tables (issue 6): the plans cover every cell the issue names, the paper's numbers
+are transcribed consistently, a tiny `run` writes summaries, skips finished cells and resumes an
+interrupted one, evaluation cells (TD3+BC + EAS, C.4 ablations) re-evaluate saved checkpoints,
+the report shows measured cells and "—" for the rest, and bad names fail with the choices."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from test_train_support import write_tiny_dataset
+
+from mjx_edp.agents import config as agent_config
+from mjx_edp.agents import td3bc
+from mjx_edp.diffusion.samplers import SamplingConfig
+from mjx_edp.experiments import paper, report, runner, tables, variants
+from mjx_edp.experiments import summary as sm
+from mjx_edp.experiments.__main__ import main
+from mjx_edp.experiments.tables import Cell, PlanError
+from mjx_edp.train.setup import build_agent, eval_sampling
+from mjx_edp.train.sinks import read_metrics
+
+CONF_ALGOS = {p.stem for p in (Path(tables.__file__).parents[1] / "conf" / "algo").glob("*.yaml")}
+
+# A run that compiles and trains in seconds (tests/test_train_support.tiny_config's sizes).
+TINY = (
+    ("train.chunk", 10),
+    ("algo.hidden", [32, 32]),
+    ("algo.batch_size", 32),
+    ("env.episode_length", 20),
+    ("sampling.num_candidates", 4),
+    ("sampling.nfe", 3),  # a short DPM-Solver chain compiles faster
+)
+
+
+# --------------------------------------------------------------------------- plans and data
+
+
+def test_plans_cover_the_issue():
+    loco = tables.TABLES["locomotion"]
+    assert {(c.dataset, c.algo) for c in loco} == {
+        (f"{e}-{q}", a)
+        for e in ("hopper", "walker2d", "halfcheetah")
+        for q in ("medium", "medium-replay", "medium-expert")
+        for a in ("edp_td3", "edp_crr", "edp_iql", "td3bc", "diffusion_bc")
+    }
+    ant = tables.TABLES["antmaze"]
+    assert len(ant) == 24 and {c.algo for c in ant} == {
+        "edp_iql",
+        "edp_td3",
+        "edp_crr",
+        "diffusion_bc",
+    }
+    assert {c.dataset for c in ant} == {
+        "antmaze-umaze",
+        "antmaze-umaze-diverse",
+        "antmaze-medium-play",
+        "antmaze-medium-diverse",
+        "antmaze-large-play",
+        "antmaze-large-diverse",
+    }
+    for c in loco + ant:  # training cells use algorithms that exist as configs
+        assert c.kind == "train" and c.algo in CONF_ALGOS and c.table == c.family
+    t6 = tables.TABLES["table6"]
+    assert {c.algo for c in t6} == {"td3bc", "td3bc_eas", "edp_td3"}
+    assert set(t6) - set(loco) == {c for c in t6 if c.algo == "td3bc_eas"}  # runs shared
+    assert all(
+        c.source == Cell("locomotion", c.dataset, "td3bc") for c in t6 if c.kind == "evaluate"
+    )
+    abl = tables.TABLES["ablations"]
+    assert len(abl) == 9 * 8 and all(c.source_algo == "edp_td3" for c in abl)
+    for d in tables.LOCOMOTION_DATASETS:
+        got = [dict(c.sampling) for c in abl if c.dataset == d]
+        assert sorted(g.get("policy_scale", -1) for g in got) == [-1] * 4 + [0.5, 1.0, 1.5, 2.0]
+        assert sorted(g.get("init_noise_scale", -1) for g in got) == [-1] * 4 + [0, 0.25, 0.5, 1]
+        assert all(g["num_candidates"] == 1 for g in got)
+    # One summary file per cell: (table, key) unique over all tables.
+    files = [(c.table, c.key) for c in tables.cells_of("all")]
+    assert len(files) == len(set(files)) == 45 + 24 + 9 + 72
+    # Evaluation cells come after their training cell.
+    order = tables.with_sources(tables.TABLES["ablations"][:3])
+    assert order[0] == Cell("locomotion", "hopper-medium", "edp_td3") and len(order) == 4
+
+
+def test_paper_numbers_transcribed():
+    def avg(rows, pick):
+        return float(np.mean([pick(r) for r in rows]))
+
+    loco = [paper.TABLE5[d] for d in tables.LOCOMOTION_DATASETS]
+    ant = [paper.TABLE5[d] for d in tables.ANTMAZE_DATASETS]
+    # The printed averages the rows reproduce (two ant-maze "Best" averages do not: module doc).
+    mismatched = {("antmaze", "edp_td3 oms"), ("antmaze", "edp_iql oms")}
+    for (table, family, col), printed in paper.PRINTED_AVERAGES.items():
+        if table == "table5":
+            algo, metric = col.split()
+            rows = loco if family == "locomotion" else ant
+            got = avg(rows, lambda r, a=algo, m=metric: r[a][0 if m == "rat" else 1])
+        elif table == "table6":
+            got = avg(paper.TABLE6.values(), lambda r, c=col: r[c])
+        else:
+            ds = tables.LOCOMOTION_DATASETS if family == "locomotion" else tables.ANTMAZE_DATASETS
+            got = avg([paper.TABLE4[d] for d in ds], lambda r, c=col: r[c])
+        if (family, col) in mismatched and table == "table5":
+            assert abs(got - printed) > 1
+        else:
+            assert got == pytest.approx(printed, abs=0.051), (table, family, col)
+    assert paper.table5("hopper-medium", "edp_td3") == (81.9, 98.6)
+    assert paper.table5("hopper-medium", "td3bc") == (54.0, None)
+    assert paper.table5("hopper-medium", "diffusion_bc") is None
+    # Table 6's EDP-TD3 column is Table 5's EDP-TD3 RAT.
+    assert all(paper.TABLE6[d]["edp_td3"] == paper.TABLE5[d]["edp_td3"][0] for d in paper.TABLE6)
+
+
+def test_bad_names_fail_with_the_choices(capsys):
+    with pytest.raises(PlanError, match=r"choose from \['locomotion', 'antmaze', 'table6'"):
+        tables.select("table5x")
+    with pytest.raises(PlanError, match="hopper-mediun.*datasets: .*hopper-medium.*edp_td3"):
+        tables.select("locomotion", ["hopper-mediun"])
+    assert main(["run", "nope", "--dry-run"]) == 2
+    assert "unknown table 'nope'" in capsys.readouterr().err
+    assert main(["run", "antmaze", "--only", "td3bc", "--dry-run"]) == 2  # not in that table
+    err = capsys.readouterr().err
+    assert err.startswith("error: --only ['td3bc']") and "edp_iql" in err and err.count("\n") == 1
+    assert main(["run", "locomotion", "--set", "train.nope=1", "--dry-run"]) == 2
+    assert "unknown key" in capsys.readouterr().err
+    cells = tables.select("locomotion", ["hopper-medium", "walker2d-medium", "td3bc"])
+    assert [c.key for c in cells] == ["hopper-medium__td3bc", "walker2d-medium__td3bc"]
+
+
+def test_td3bc_eas_option():
+    """N = 1 (or no sampler) is the deterministic policy; N > 1 picks, per row, one of pi(s) and
+    its smoothing-noise perturbations; with T = 0 the one of highest min(Q1, Q2)."""
+    cfg = agent_config.TD3BCConfig(hidden=(16, 16))
+    state = jax.jit(td3bc.init, static_argnums=(1, 2, 3))(jax.random.key(0), 3, 2, cfg)
+    obs = jax.random.normal(jax.random.key(1), (5, 7, 3))  # any leading axes
+    key = jax.random.key(2)
+    eas = SamplingConfig(num_candidates=16, eas_temperature=0.0)
+    _, critic = td3bc._nets(cfg, 2)
+
+    @jax.jit  # one program: op-by-op dispatch of these small calls costs seconds
+    def both(state, obs, key):
+        pi = td3bc.act(state, obs)
+        one = td3bc.act(state, obs, key, SamplingConfig(num_candidates=1))
+        a = td3bc.act(state, obs, key, eas)
+        q = lambda act: critic(state.critic, td3bc._norm(state, obs), act).min(0)  # noqa: E731
+        return pi, one, a, q(pi), q(a)
+
+    pi, one, a, q_pi, q_a = both(state, obs, key)
+    assert np.array_equal(pi, one)
+    assert a.shape == pi.shape and np.all(np.abs(a) <= 1)
+    assert np.all(np.abs(a - pi) <= cfg.noise_clip + 1e-6) and not np.allclose(a, pi)
+    assert np.all(q_a >= q_pi - 1e-5)  # pi(s) is a candidate, so the argmax cannot be worse
+
+
+# --------------------------------------------------------------------------- tiny runs
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory):
+    """Data dirs holding tiny `hopper-medium` data (and nothing else), runs and metrics dirs."""
+    root = tmp_path_factory.mktemp("experiments")
+    data = root / "data"
+    write_tiny_dataset(data / "hopper-medium.hdf5", episodes=8, horizon=40)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MJX_EDP_DATA_DIR", str(data))
+        mp.setenv("D4RL_DATASET_DIR", str(root / "no-d4rl"))
+        mp.setenv("MINARI_DATASETS_PATH", str(root / "no-minari"))
+        yield root
+
+
+def settings(root: Path, **kw) -> runner.Settings:
+    base = dict(
+        steps=40,
+        seeds=2,
+        episodes=4,
+        eval_every=20,
+        root=str(root / "runs"),
+        metrics=str(root / "metrics"),
+        overrides=TINY,
+        progress=False,
+    )
+    return runner.Settings(**(base | kw))
+
+
+class _Kill(Exception):
+    pass
+
+
+@pytest.fixture(scope="module")
+def iql_run(workspace):
+    """hopper-medium EDP-IQL: killed after step 30 (checkpoint at 20), run again to the end."""
+    s = settings(workspace)
+    cells = tables.select("locomotion", ["hopper-medium", "edp_iql"])
+
+    def kill(step):
+        if step == 30:
+            raise _Kill
+
+    with pytest.raises(_Kill):
+        runner.run(cells, s, on_chunk=kill, echo=lambda _: None)
+    path = sm.summary_path(s.metrics, cells[0])
+    killed = {"summary": path.exists(), "status": runner.status(cells[0], s)}
+    lines: list[str] = []
+    resumed = runner.run(cells, s, echo=lines.append)
+    return s, cells[0], killed, resumed, lines
+
+
+def test_resume_after_interruption(iql_run):
+    s, cell, killed, resumed, lines = iql_run
+    assert not killed["summary"]  # nothing is summarised before the run finishes
+    assert killed["status"] == runner.Status("resume", "from step 20 to 40")
+    assert resumed.done == [cell.key] and not resumed.failed
+    assert any("[1/1] locomotion/hopper-medium__edp_iql: resume" in x for x in lines)
+    assert any("ETA" in x for x in lines)
+    run_dir = Path(s.root) / cell.key
+    info = json.loads((run_dir / "run_info.json").read_text())
+    assert [x["from_step"] for x in info["sessions"]] == [0, 20]
+
+
+def test_summary_contents(iql_run):
+    s, cell, *_ = iql_run
+    out = json.loads(sm.summary_path(s.metrics, cell).read_text())
+    assert Path(s.metrics, "locomotion", "hopper-medium__edp_iql.json").is_file()
+    assert (out["steps"], out["seeds"], out["episodes"], out["eval_every"]) == (40, 2, 4, 20)
+    assert out["eval_steps"] == [20, 40] and np.shape(out["eval_per_seed"]) == (2, 2)
+    h = np.asarray(out["eval_per_seed"])
+    assert out["oms"]["per_seed"] == pytest.approx(h.max(0).tolist())
+    assert out["rat"]["per_seed"] == pytest.approx(h.mean(0).tolist())  # fewer than 10 evals
+    last = [r for r in read_metrics(Path(s.root) / cell.key) if "eval/oms" in r][-1]
+    assert last["eval/oms"] == pytest.approx(out["oms"]["mean"])
+    assert last["eval/rat"] == pytest.approx(out["rat"]["mean"])
+    assert out["sampling"]["num_candidates"] == 4 and out["sampling"]["method"] == "dpm_solver"
+    cost = out["cost"]
+    assert cost["train_iterations_per_s"] > 0 and cost["compile_s"] > 0 and cost["sessions"] == 2
+    assert cost["device_kind"] and cost["device_hours"] > 0
+    assert out["git"]["revision"] and out["config"]["algo"]["hidden"] == [32, 32]
+    assert out["dataset_info"]["transitions"] > 0 and "normalized_score" in out["dataset_info"]
+
+
+def test_second_run_skips_and_conflicts_are_refused(iql_run):
+    s, cell, *_ = iql_run
+    run_dir = Path(s.root) / cell.key
+    before = (run_dir / "run_info.json").read_text()
+    again = runner.run((cell,), s, echo=lambda _: None)
+    assert again.skipped == [cell.key] and not again.done
+    assert (run_dir / "run_info.json").read_text() == before  # not even compiled
+    assert main(["run", "locomotion", "--only", "hopper-medium", "edp_iql", "--dry-run",
+                 "--steps", "40", "--seeds", "2", "--episodes", "4", "--eval-every", "20",
+                 "--root", s.root, "--metrics", s.metrics,
+                 *[a for k, v in TINY for a in ("--set", f"{k}={json.dumps(v)}")]]) == 0  # fmt: skip
+    with pytest.raises(runner.ExperimentError, match="other settings.*num_seeds: 2 -> 3"):
+        runner.status(cell, dataclasses.replace(s, seeds=3))
+    with pytest.raises(runner.ExperimentError, match="would shorten"):
+        runner.status(cell, dataclasses.replace(s, steps=20))
+    assert runner.status(cell, dataclasses.replace(s, steps=60)).action == "extend"
+    # Another dataset of the table is not here: its cells are reported, not run.
+    other = tables.select("locomotion", ["walker2d-medium", "edp_iql"])
+    assert runner.status(other[0], s).action == "blocked"
+
+
+def test_time_budget_stops_cleanly(iql_run):
+    """Past the budget no cell starts, and a training run stops only right after a checkpoint."""
+    s, cell, *_ = iql_run
+    lines: list[str] = []
+    more = dataclasses.replace(s, steps=60, time_budget=0.0)
+    out = runner.run((cell,), more, echo=lines.append)
+    assert out.stopped == f"before {cell.key}" and not out.done
+    assert any("time budget spent; not started" in x for x in lines)
+    hook = runner._budget_hook(runner.train_config(cell, s), 0.0, None)  # deadline long past
+    hook(10)  # between checkpoints (every 20 steps): goes on
+    with pytest.raises(runner._OutOfTime):
+        hook(20)
+    assert main(["run", "locomotion", "--only", "hopper-medium", "edp_iql", "--steps", "60",
+                 "--seeds", "2", "--episodes", "4", "--eval-every", "20", "--root", s.root,
+                 "--metrics", s.metrics, "--time-budget", "0", "--no-progress",
+                 *[a for k, v in TINY for a in ("--set", f"{k}={json.dumps(v)}")]]) == 3  # fmt: skip
+
+
+def test_ablation_cell_reevaluates_checkpoints(iql_run):
+    """The C.4 cells' path, on the EDP-IQL run: its last checkpoints re-evaluated with a sampler
+    override; one equal to the training sampler scores every checkpoint as training did (the
+    same evaluation keys), which checks the whole path without a second program."""
+    s, cell, *_ = iql_run
+    run_dir = Path(s.root) / cell.key
+    assert variants.last_checkpoints(run_dir) == [20, 40]
+    same = Cell("ablations", "hopper-medium", "edp_iql_tau1", "edp_iql", (("policy_scale", 1.0),))
+    out = runner.run((same,), s, echo=lambda _: None)
+    assert out.done == [same.key] and out.skipped == [cell.key]
+    summ = json.loads(sm.summary_path(s.metrics, same).read_text())
+    trained = json.loads(sm.summary_path(s.metrics, cell).read_text())["eval_per_seed"]
+    np.testing.assert_allclose(summ["scores_per_seed"], trained, atol=1e-3)
+    assert summ["checkpoint_steps"] == [20, 40] and summ["kind"] == "evaluate"
+    assert summ["rat"]["mean"] == pytest.approx(np.mean(summ["scores_per_seed"]))
+    assert summ["source"]["algo"] == "edp_iql" and summ["sampling"]["num_candidates"] == 4
+    assert summ["cost"]["compile_s"] >= 0 and summ["cost"]["env_steps"] > 0
+    # The plan's overrides reach the sampler the batched evaluator builds.
+    cfg = runner.train_config(tables.TABLES["ablations"][1], s)
+    for c in tables.TABLES["ablations"][:8]:
+        sampling = eval_sampling(variants.with_sampling(cfg, dict(c.sampling)), build_agent(cfg))
+        assert {k: getattr(sampling, k) for k, _ in c.sampling} == dict(c.sampling)
+
+
+@pytest.fixture(scope="module")
+def table6_run(workspace, iql_run):
+    s = settings(workspace)
+    cells = tables.select("table6", ["hopper-medium", "td3bc", "td3bc_eas"])
+    return s, runner.run(cells, s, echo=lambda _: None)
+
+
+def test_table6_td3bc_with_eas(table6_run):
+    s, out = table6_run
+    assert out.done == ["hopper-medium__td3bc", "hopper-medium__td3bc_eas"] and not out.failed
+    plain = json.loads(Path(s.metrics, "locomotion", "hopper-medium__td3bc.json").read_text())
+    eas = json.loads(Path(s.metrics, "table6", "hopper-medium__td3bc_eas.json").read_text())
+    assert plain["sampling"] is None  # TD3+BC trains and evaluates deterministically
+    assert eas["sampling"]["num_candidates"] == 4 and "pi(s)" in eas["sampling"]["candidates"]
+    assert eas["checkpoint_steps"] == plain["eval_steps"] == [20, 40]
+    assert eas["steps"] == plain["steps"] == 40
+
+
+def test_report_renders_measured_and_missing(table6_run, tmp_path):
+    s, _ = table6_run
+    sums = report.load_summaries(s.metrics)
+    text = report.render(sums, report.behaviour_scores(sums, None))
+    assert "(3 of 150 cells measured" in text  # the ablation cell above is not in the plan
+    iql = sums["locomotion"]["hopper-medium__edp_iql"]
+    rat, oms = report.ms(iql["rat"]), report.ms(iql["oms"])
+    behaviour = f"{iql['dataset_info']['normalized_score']:.1f}"
+    assert f"| hopper-medium | {behaviour} | EDP-IQL | {rat} | {oms} | 63.1 | 97.3 |" in text
+    assert "| hopper-medium | — | EDP-TD3 | — | — | 81.9 | 98.6 |" not in text  # behaviour known
+    assert f"| hopper-medium | {behaviour} | EDP-TD3 | — | — | 81.9 | 98.6 |" in text
+    assert "| walker2d-medium | — | EDP-TD3 | — | — | 86.9 | 89.6 |" in text
+    eas = sums["table6"]["hopper-medium__td3bc_eas"]
+    td3 = sums["locomotion"]["hopper-medium__td3bc"]
+    row = f"| hopper-medium | {report.ms(td3['rat'])} | {report.ms(eas['rat'])} | — | 54.0 | 50.8 | 81.9 |"
+    assert row in text
+    assert "| **average** | — | — | — | 69.7 | 69.2 | 85.5 |" in text
+    assert "| locomotion | 2 / 45 | 40 | 2 | 4 | 20 |" in text  # the length in the header
+    assert "| EDP-IQL | — | — | 1/9 | 79.9 | 84.7 |" in text
+    # The CLI writes the report and the learning curves, paths relative to the report.
+    out = tmp_path / "docs" / "RESULTS.md"
+    rc = main(["report", "--metrics", s.metrics, "--out", str(out), "--figures",
+               str(tmp_path / "docs" / "results"), "--datasets-md", str(tmp_path / "none.md")])  # fmt: skip
+    assert rc == 0 and (tmp_path / "docs/results/learning_curves_locomotion.png").is_file()
+    written = out.read_text()
+    assert "![locomotion](results/learning_curves_locomotion.png)" in written
+    assert not (tmp_path / "docs/results/learning_curves_antmaze.png").exists()
+
+
+def test_report_of_nothing_and_dataset_table(tmp_path):
+    md = tmp_path / "datasets.md"
+    md.write_text(
+        "| dataset | transitions | episodes | return mean ± std | normalized | source |\n"
+        "|---|---:|---:|---:|---:|---|\n| hopper-medium | 1000000 | 2914 | 1098.6 ± 225.3 | 34.4 | generated |\n"
+        "| walker2d-expert | not generated (needs policy) | | | | |\n"
+    )
+    sums = report.load_summaries(tmp_path / "no-metrics")
+    assert report.behaviour_scores(sums, md) == {"hopper-medium": 34.4}
+    text = report.render(sums, report.behaviour_scores(sums, md))
+    assert "(0 of 150 cells measured)" in text
+    assert "| hopper-medium | 34.4 | EDP-TD3 | — | — | 81.9 | 98.6 |" in text
+    assert "| antmaze-umaze | — | EDP-IQL | — | — | 94.2 | 98.0 |" in text
+    assert "| locomotion | 0 | — | — | — | — | — |" in text  # cost
+    assert text == report.render(sums, report.behaviour_scores(sums, md))  # reproducible
+
+
+def test_summary_numbers_use_eval_metrics():
+    h = np.arange(24, dtype=float).reshape(12, 2)
+    assert sm.seed_stats(h.max(0))["per_seed"] == [22.0, 23.0]
+    stats = sm.seed_stats([1.0, 3.0])
+    assert (stats["mean"], stats["std"]) == (2.0, 1.0)
+    assert runner.as_json("[32, 32]") == [32, 32] and runner.as_json("mjx") == "mjx"
+    assert (
+        runner.train_config(tables.TABLES["ablations"][0], runner.Settings()).algo.name == "edp_td3"
+    )
+    cfg = runner.train_config(tables.TABLES["antmaze"][0], runner.Settings())
+    assert cfg.train.steps == 1_000_000 and cfg.env.name == "ant_maze" and cfg.maze == "umaze"
+    assert (
+        runner.train_config(tables.TABLES["locomotion"][0], runner.Settings()).train.steps
+        == 2_000_000
+    )
+
+
+@pytest.mark.slow
+def test_antmaze_cell_and_trajectory_plot(tmp_path, monkeypatch):
+    """A tiny ant-maze training cell, its learning curve, and the trajectory plot of its last
+    checkpoint (ant-maze programs take minutes to compile on CPU: slow)."""
+    from mjx_edp.experiments import figures
+
+    data = tmp_path / "data"
+    write_tiny_dataset(data / "antmaze-umaze.hdf5", env_name="ant_maze", episodes=4, horizon=30)
+    monkeypatch.setenv("MJX_EDP_DATA_DIR", str(data))
+    monkeypatch.setenv("D4RL_DATASET_DIR", str(tmp_path / "no-d4rl"))
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "no-minari"))
+    s = settings(tmp_path, steps=20, eval_every=20, episodes=2)
+    cells = tables.select("antmaze", ["antmaze-umaze", "edp_iql"])
+    out = runner.run(cells, s, echo=lambda _: None)
+    assert out.done == ["antmaze-umaze__edp_iql"]
+    summ = json.loads(sm.summary_path(s.metrics, cells[0]).read_text())
+    assert summ["family"] == "antmaze" and summ["config"]["env"]["name"] == "ant_maze"
+    png = figures.trajectories(Path(s.root) / cells[0].key, tmp_path / "fig", episodes=2)
+    assert png.name == "trajectories_antmaze-umaze.png" and png.stat().st_size > 0
+    sums = report.load_summaries(s.metrics)
+    assert figures.learning_curves(sums["antmaze"], "antmaze", tmp_path / "c.png").is_file()
