@@ -413,6 +413,15 @@ def test_train_antmaze_tiny_then_success(tmp_path):
     params, _ = policy.load_policy(tmp_path / "antmaze-controller.npz")
     rate = antmaze_success.measure("umaze", params, episodes=4, backend="c")
     assert 0.0 <= rate <= 1.0
+    # measured later (the GPU job leaves it to the CPU): --record stores it in the sidecar
+    path = str(tmp_path / "antmaze-controller.npz")
+    cli = ["medium", "--episodes", "4", "--policy", path, "--backend", "c"]
+    assert antmaze_success.main(cli + ["--no-noise", "--record"]) == 1  # not the target's policy
+    assert antmaze_success.main(cli + ["--record"]) == 0
+    after = json.loads((tmp_path / "antmaze-controller.json").read_text())
+    assert set(after["success_rate"]) == {"umaze", "medium"}
+    assert after["sha256"] == prov["sha256"] and after["success_measured"]["medium"]["episodes"] == 4
+    policy.load_policy(path)  # the npz still matches its sidecar
 
 
 def test_dataset_table(tmp_path, monkeypatch):

@@ -7,6 +7,8 @@ noisy evaluation goal, the episode ends at the goal or after 700 / 1000 steps) w
 that collects the datasets (planner -> controller, sampled actions, + 0.2 N(0, 1) action noise;
 `--no-noise` drops the extra noise), one episode per lane in one compiled fixed-length scan, and
 prints the fraction of episodes that reached the goal. `--start multi` starts from random cells.
+`--record` writes the rate into the controller's sidecar (when training skipped the measurement,
+e.g. a GPU run that leaves it to the CPU: `train_antmaze --success-mazes` with no maze).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -78,6 +81,12 @@ def main(argv=None) -> int:
     p.add_argument("--start", choices=["fixed", "multi"], default="fixed")
     p.add_argument("--policy", default=None, help="controller .npz (default: the committed one)")
     p.add_argument("--backend", choices=["mjx", "c"], default=None)
+    p.add_argument(
+        "--record",
+        action="store_true",
+        help="store the rate in the controller's provenance sidecar (success_rate[maze]); for a "
+        "controller trained with --success-mazes left empty (e.g. measured later on CPU)",
+    )
     args = p.parse_args(argv)
     path = args.policy or policy.policy_path(CONTROLLER_STEM)
     try:
@@ -95,7 +104,26 @@ def main(argv=None) -> int:
         start_mode=args.start,
     )
     print(json.dumps({"maze": args.maze, "episodes": args.episodes, "success_rate": rate}))
+    if args.record:
+        if args.no_noise or args.start != "fixed":  # the target is about the evaluation task
+            print(
+                "error: --record stores the rate of the noisy policy from the fixed start: "
+                "drop --no-noise / --start multi",
+                file=sys.stderr,
+            )
+            return 1
+        _record(Path(path).with_suffix(".json"), args.maze, rate, args.episodes)
     return 0
+
+
+def _record(sidecar: Path, maze: str, rate: float, episodes: int) -> None:
+    """Add one maze's measured rate to the sidecar; the npz (and its sha256) is untouched."""
+    from mjx_edp.data.generate import device_name
+
+    meta = json.loads(sidecar.read_text())
+    meta.setdefault("success_rate", {})[maze] = rate
+    meta.setdefault("success_measured", {})[maze] = {"episodes": episodes, "device": device_name()}
+    sidecar.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
 
 
 if __name__ == "__main__":

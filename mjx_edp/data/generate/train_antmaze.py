@@ -160,7 +160,12 @@ def main(argv=None) -> int:
     prov = train(args)
     print(json.dumps({"steps": prov["steps"], "success_rate": prov["success_rate"]}))
     low = {m: r for m, r in prov["success_rate"].items() if r < 0.8}
-    print("TARGET MISSED (< 80%): " + json.dumps(low) if low else "target met: >= 80% per maze")
+    if not prov["success_rate"]:
+        print(
+            "success rate not measured: python -m mjx_edp.data.generate.antmaze_success MAZE --record"
+        )
+    else:
+        print("TARGET MISSED (< 80%): " + json.dumps(low) if low else "target met: >= 80% per maze")
     return 0
 
 
