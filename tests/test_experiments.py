@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import jax
@@ -383,6 +384,56 @@ def test_summary_numbers_use_eval_metrics():
         runner.train_config(tables.TABLES["locomotion"][0], runner.Settings()).train.steps
         == 2_000_000
     )
+
+
+def test_group_datasets_trains_one_program(workspace, iql_run, tmp_path, monkeypatch):
+    """--group-datasets: hopper-medium and hopper-medium-replay EDP-IQL train in one program;
+    the hopper-medium cell's summary is the solo run's (iql_run) to float32 rounding; run_info
+    and the summaries say 4 runs shared the program; the summaries count its time once."""
+    data = tmp_path / "data"
+    data.mkdir()
+    shutil.copy(workspace / "data" / "hopper-medium.hdf5", data)
+    write_tiny_dataset(data / "hopper-medium-replay.hdf5", episodes=6, horizon=30, seed=1)
+    monkeypatch.setenv("MJX_EDP_DATA_DIR", str(data))
+    s = settings(tmp_path, group_datasets=True)
+    cells = tables.select("locomotion", ["hopper-medium", "hopper-medium-replay", "edp_iql"])
+    assert "in one program with hopper-medium-replay__edp_iql (4 runs)" in runner.describe_plan(
+        runner.plan(cells, s), s
+    )
+    lines: list[str] = []
+    out = runner.run(cells, s, echo=lines.append)
+    assert out.done == [c.key for c in cells] and not out.failed
+    assert sum("in one program with" in x for x in lines) == 1
+    got = [json.loads(sm.summary_path(s.metrics, c).read_text()) for c in cells]
+    for summ, other in zip(got, got[::-1], strict=True):
+        assert summ["cost"]["runs_in_program"] == 4
+        assert summ["cost"]["shared_with"] == [other["run_dir"]]
+        assert summ["cost"]["wall_share_s"] == pytest.approx(summ["cost"]["wall_s"] / 2, abs=1e-3)
+    solo_s, solo_cell, *_ = iql_run
+    solo = json.loads(sm.summary_path(solo_s.metrics, solo_cell).read_text())
+    np.testing.assert_allclose(got[0]["eval_per_seed"], solo["eval_per_seed"], rtol=1e-4)
+    assert solo["cost"]["runs_in_program"] == 2 and solo["cost"]["shared_with"] == []
+    assert runner.run(cells, s, echo=lambda _: None).skipped == [c.key for c in cells]
+
+
+def test_a_diverged_cell_leaves_its_group(monkeypatch, tmp_path):
+    """A group whose run diverges: the diverged cell fails, the others train on without it."""
+    from mjx_edp.train.loop import TrainingDiverged
+
+    s = settings(tmp_path)
+    cells = tables.select("locomotion", ["hopper-medium", "hopper-medium-replay", "edp_iql"])
+    calls = []
+
+    def fake(todo, s, on_chunk, deadline):
+        calls.append([c.key for c in todo])
+        if len(todo) == 2:
+            raise TrainingDiverged("boom", [runner.train_config(todo[1], s).run_dir])
+        return [Path("summary.json")]
+
+    monkeypatch.setattr(runner, "_train_cells", fake)
+    done, failed = runner._run_cells(cells, s, None, None)
+    assert calls == [[c.key for c in cells], [cells[0].key]]
+    assert done == [(cells[0], Path("summary.json"))] and failed == [(cells[1], "boom")]
 
 
 @pytest.mark.slow

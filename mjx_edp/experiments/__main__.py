@@ -3,7 +3,7 @@
     run TABLE [--steps N] [--seeds 3] [--episodes 100] [--eval-every 10000]
               [--only DATASET_OR_ALGO ...] [--root runs/experiments] [--metrics results/metrics]
               [--set KEY=VALUE ...] [--generate] [--time-budget SECONDS] [--dry-run]
-              [--no-progress]
+              [--no-progress] [--group-datasets | --no-group-datasets]
     report    [--metrics results/metrics] [--out docs/RESULTS.md] [--figures docs/results]
               [--trajectories RUN_DIR ...] [--trajectory-episodes 10]
 
@@ -15,6 +15,10 @@ cell (`--set train.chunk=500 --set algo.hidden=[64,64]`), recorded in the summar
 training run stops right after its next checkpoint, so the same command resumes there. Exit
 status: 0 all done, 1 some cells not run (missing data, a diverged run), 2 a bad argument,
 3 stopped by the time budget (run it again).
+
+`--group-datasets` trains the pending cells of one env and algorithm (the datasets of a row of the
+table) in one compiled program, each in its own run directory (`runner` module doc); on by
+default where JAX runs on an accelerator, off on CPU.
 
 `all` runs every table with each evaluation cell right after its training cell, while that
 run's checkpoints are surely on the machine.
@@ -54,6 +58,12 @@ def _parser() -> argparse.ArgumentParser:
         metavar="SECONDS",
         help="start no cell after it; stop a training run at its next checkpoint past it",
     )
+    r.add_argument(
+        "--group-datasets",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="train the datasets of one env and algorithm in one program (default: on GPU)",
+    )
     g = sub.add_parser("report", help="write docs/RESULTS.md from the summaries")
     g.add_argument("--metrics", default="results/metrics")
     g.add_argument("--out", default="docs/RESULTS.md")
@@ -88,6 +98,7 @@ def _settings(args):
         generate=args.generate,
         progress=not args.no_progress,
         time_budget=args.time_budget,
+        group_datasets=args.group_datasets,
     )
 
 
@@ -98,7 +109,7 @@ def cmd_run(args) -> int:
     cells = select(args.table, args.only)
     settings = _settings(args)
     if args.dry_run:
-        print(runner.describe_plan(runner.plan(cells, settings)))
+        print(runner.describe_plan(runner.plan(cells, settings), settings))
         return 0
     report = runner.run(cells, settings)
     if report.stopped:

@@ -228,15 +228,19 @@ def cost_section(sums: Summaries) -> list[str]:
         lines.append(
             f"| {table} | {len(got)} | {', '.join(kinds)} | "
             f"{sum(c['device_hours'] for c in costs):.2f} | "
-            f"{sum(c['wall_s'] for c in costs) / 3600:.2f} | "
-            f"{sum(c['compile_s'] for c in costs) / 3600:.2f} | {rates or DASH} |"
+            f"{sum(c.get('wall_share_s', c['wall_s']) for c in costs) / 3600:.2f} | "
+            f"{sum(c.get('compile_share_s', c['compile_s']) for c in costs) / 3600:.2f} | "
+            f"{rates or DASH} |"
         )
     lines += ["", *cell_cost_rows(sums)]
     lines += [
         "",
         "Device-hours: (wall + compile time) x devices of each run, summed; on CPU the same "
         "product counts CPU-device time, not GPU-hours. Wall time of a training run includes "
-        "its evaluations. Evaluation cells (Table 6's EAS, ablations) only evaluate.",
+        "its evaluations. Evaluation cells (Table 6's EAS, ablations) only evaluate. Cells trained "
+        "in one program (several datasets of one env, `--group-datasets`) share its time: a "
+        "cell's row shows the program's wall and compile time, the table sums and device-hours "
+        "count it once; 'runs in program' is how many runs (cells x seeds) shared the device.",
         "",
         "Paper (C.5, walker2d-medium-expert, the authors' GPU): TD3+BC 689 it/s, EDP 412 it/s.",
     ]
@@ -254,14 +258,15 @@ def cell_cost_rows(sums: Summaries) -> list[str]:
                 f"| {table} | {s['dataset']} | {ALGO_LABELS.get(s['algo'], s['algo'])} | "
                 f"{DASH if its is None else f'{its:.0f}'} | {c['wall_s'] / 60:.1f} | "
                 f"{c['compile_s'] / 60:.1f} | {c['device_hours']:.3f} | "
+                f"{c.get('runs_in_program') or s['seeds']} | "
                 f"{c.get('device_kind')} x{c.get('device_count')} |"
             )
     if not rows:
         return []
     head = [
         "| table | dataset | algorithm | train it/s | wall (min) | compile (min) | "
-        "device-hours | device |",
-        "|---|---|---|---:|---:|---:|---:|---|",
+        "device-hours | runs in program | device |",
+        "|---|---|---|---:|---:|---:|---:|---:|---|",
     ]
     return head + rows
 

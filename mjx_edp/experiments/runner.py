@@ -9,6 +9,15 @@ run-directory rule). When it has finished, its summary is written to
 configuration and length, is skipped. An evaluation cell (`tables` module doc) runs after its
 training cell, from that run's checkpoints.
 
+Several datasets of one env in one program (`Settings.group_datasets`, on by default where JAX
+runs on an accelerator): the training cells that will train now and can share a compiled program
+(one env and maze, algorithm and configuration: `mjx_edp.train.group.program_identity`) and
+resume from the same checkpoint step train together (`mjx_edp.train.loop.train_cells`), each in
+its own run directory as a solo run writes it; finished cells are not in any group. A cell whose
+last checkpoint differs from the others' (a solo run's, or a kill between the group's saves)
+trains in a group of its own step. A group whose run diverges drops the diverged cells (reported)
+and goes on with the rest from their last checkpoint.
+
 One length per table: `Settings.steps` (default the paper's, 2M gym / 1M ant-maze steps, Table 3)
 applies to every cell. A summary of the same cell at a shorter length is extended (the run
 resumes past its end); one at a longer length, or with other seeds / episodes / config, is a
@@ -62,6 +71,8 @@ class Settings:
     # Seconds; past it no cell starts, and a training run stops right after its next checkpoint
     # (so a command with a wall-clock limit ends cleanly and the next one resumes).
     time_budget: float | None = None
+    # Several datasets of one env in one compiled program; None: where JAX has an accelerator.
+    group_datasets: bool | None = None
 
 
 def steps_for(cell: Cell, s: Settings) -> int:
@@ -129,16 +140,6 @@ def _summary_diff(summary: dict, cfg: RunConfig) -> list[str]:
     return _diff(old.identity(), cfg.identity())
 
 
-def _latest_step(run_dir: Path) -> int | None:
-    if not ck.checkpoint_dir(run_dir).is_dir():
-        return None
-    mngr = ck.Checkpointer(run_dir, read_only=True)
-    try:
-        return mngr.latest_step()
-    finally:
-        mngr.close()
-
-
 def status(cell: Cell, s: Settings) -> Status:
     """What running this cell now would do. Raises ExperimentError on a conflicting summary."""
     cfg = train_config(cell, s)
@@ -170,7 +171,7 @@ def status(cell: Cell, s: Settings) -> Status:
                 f"{cell.dataset}, or --generate)",
             )
     run_dir = Path(cfg.run_dir)
-    latest = _latest_step(run_dir)
+    latest = ck.latest_step(run_dir)
     if latest is not None and latest >= steps:
         return Status("summarize", f"run finished at step {latest}")
     if latest is not None:
@@ -192,6 +193,32 @@ def plan(cells: tuple[Cell, ...], s: Settings) -> list[tuple[Cell, Status]]:
         seen[c] = st
         out.append((c, st))
     return out
+
+
+TRAINS = ("new", "resume", "extend")  # statuses of a cell that trains now
+
+
+def grouping(s: Settings) -> bool:
+    if s.group_datasets is not None:
+        return s.group_datasets
+    import jax
+
+    return jax.default_backend() != "cpu"
+
+
+def program_groups(steps: list[tuple[Cell, Status]], s: Settings) -> dict[Cell, tuple[Cell, ...]]:
+    """{cell: the cells it trains with in one program}, for groups of two or more: training cells
+    that train now, by what one program needs them to share and by their resume step."""
+    from mjx_edp.train.group import program_identity
+
+    by_key: dict[str, list[Cell]] = {}
+    for cell, st in steps:
+        if cell.kind != "train" or st.action not in TRAINS:
+            continue
+        cfg = train_config(cell, s)
+        key = [program_identity(cfg), ck.latest_step(cfg.run_dir)]
+        by_key.setdefault(json.dumps(key, sort_keys=True), []).append(cell)
+    return {c: tuple(g) for g in by_key.values() if len(g) > 1 for c in g}
 
 
 # --------------------------------------------------------------------------- running
@@ -235,15 +262,19 @@ def run(
 
     steps = plan(cells, s)
     todo = sum(st.needs_work for _, st in steps)
+    groups = program_groups(steps, s) if grouping(s) else {}
     echo(f"{len(steps)} cells, {todo} to run; runs in {s.root}, summaries in {s.metrics}")
     report = RunReport()
     finished: set[Cell] = set()
+    handled: set[Cell] = set()  # trained with an earlier cell's group
     spent: list[float] = []
     t_all = time.perf_counter()
     deadline = None if s.time_budget is None else t_all + s.time_budget
     worked = 0
     for i, (cell, st) in enumerate(steps, 1):
         head = f"[{i}/{len(steps)}] {cell.table}/{cell.key}"
+        if cell in handled:
+            continue
         if st.needs_work and deadline is not None and time.perf_counter() > deadline:
             report.stopped = f"before {cell.key}"
             echo(f"{head}: time budget spent; not started (run the command again to go on)")
@@ -261,30 +292,35 @@ def run(
             report.failed.append((cell.key, why))
             echo(f"{head}: blocked ({why})")
             continue
-        echo(f"{head}: {st.action} ({st.detail})")
+        members = groups.get(cell, (cell,))
+        handled.update(members)
+        echo(f"{head}: {st.action} ({st.detail}){_with(members, s)}")
         t = time.perf_counter()
         try:
-            path = _run_cell(cell, s, on_chunk, deadline)
+            done, failed = _run_cells(members, s, on_chunk, deadline)
         except _OutOfTime as e:
-            report.stopped = f"{cell.key} at step {e.args[0]}"
+            report.stopped = f"{', '.join(c.key for c in members)} at step {e.args[0]}"
             echo(
                 f"{head}: time budget spent; stopped after the checkpoint at step {e.args[0]} "
                 "(run the command again to resume)"
             )
             break
         except (ConfigError, DatasetError, ck.CheckpointError, TrainingDiverged) as e:
-            report.failed.append((cell.key, str(e)))
-            echo(f"{head}: FAILED: {e}")
+            done, failed = [], [(c, str(e)) for c in members]
+        for c, why in failed:
+            report.failed.append((c.key, why))
+            echo(f"{head}: FAILED{'' if c is cell else f' {c.key}'}: {why}")
+        if not done:
             continue
         spent.append(time.perf_counter() - t)
-        worked += 1
-        finished.add(cell)
-        report.done.append(cell.key)
+        worked += len(done)
+        finished.update(c for c, _ in done)
+        report.done += [c.key for c, _ in done]
         left = todo - worked
-        eta = sum(spent) / len(spent) * left
+        eta = sum(spent) / worked * left
         echo(
-            f"{head}: done in {_hms(spent[-1])} -> {path}; {left} to run, ETA {_hms(eta)} "
-            f"(elapsed {_hms(time.perf_counter() - t_all)})"
+            f"{head}: done in {_hms(spent[-1])} -> {', '.join(str(p) for _, p in done)}; "
+            f"{left} to run, ETA {_hms(eta)} (elapsed {_hms(time.perf_counter() - t_all)})"
         )
     echo(
         f"finished {len(report.done)}, already done {len(report.skipped)}, "
@@ -296,33 +332,59 @@ def run(
     return report
 
 
-def _run_cell(cell: Cell, s: Settings, on_chunk, deadline: float | None) -> Path:
-    cfg = train_config(cell, s)
-    if cell.kind == "train":
-        return _train_cell(cell, cfg, s, _budget_hook(cfg, deadline, on_chunk))
-    return _evaluate_cell(cell, cfg, s)
+def _with(members: tuple[Cell, ...], s: Settings) -> str:
+    if len(members) == 1:
+        return ""
+    others = ", ".join(c.key for c in members[1:])
+    return f", in one program with {others} ({len(members) * s.seeds} runs)"
 
 
-def _train_cell(cell: Cell, cfg: RunConfig, s: Settings, on_chunk) -> Path:
-    from mjx_edp.train.loop import train
+def _run_cells(cells: tuple[Cell, ...], s: Settings, on_chunk, deadline: float | None):
+    """([(cell, summary path)] done, [(cell, why)] failed) of one cell or one program's group.
+    A diverged run of a group fails alone: the others go on from their last checkpoint."""
+    from mjx_edp.train.loop import TrainingDiverged
 
-    run_dir = Path(cfg.run_dir)
-    latest = _latest_step(run_dir)
-    if latest is None or latest < cfg.train.steps:  # a finished run is not compiled again
-        if s.generate:
-            data_registry.locate(cell.dataset, generate=True)
-        run_dir = train(cfg, on_chunk=on_chunk)
+    if cells[0].kind == "evaluate":
+        return [(cells[0], _evaluate_cell(cells[0], train_config(cells[0], s), s))], []
+    todo, failed = list(cells), []
+    while todo:
+        try:
+            return list(zip(todo, _train_cells(todo, s, on_chunk, deadline), strict=True)), failed
+        except TrainingDiverged as e:
+            if len(todo) == 1:
+                raise
+            bad = {Path(d).resolve() for d in e.run_dirs}
+            lost = [c for c in todo if Path(train_config(c, s).run_dir).resolve() in bad] or todo
+            failed += [(c, str(e)) for c in lost]
+            todo = [c for c in todo if c not in lost]
+    return [], failed
+
+
+def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | None) -> list[Path]:
+    """Train the cells (one program) unless finished, then write each one's summary."""
+    from mjx_edp.train.loop import train_cells
     from mjx_edp.train.setup import build_agent, eval_sampling
 
-    sampling = eval_sampling(cfg, build_agent(cfg))
-    summary = sm.train_summary(
-        cell,
-        cfg,
-        run_dir,
-        None if sampling is None else dataclasses.asdict(sampling),
-        sm.dataset_info(cell.dataset),
-    )
-    return sm.write_summary(sm.summary_path(s.metrics, cell), summary)
+    cfgs = [train_config(c, s) for c in cells]
+    # A finished run is not compiled again.
+    pending = [
+        i for i, cfg in enumerate(cfgs) if (ck.latest_step(cfg.run_dir) or 0) < cfg.train.steps
+    ]
+    if pending:
+        if s.generate:
+            for i in pending:
+                data_registry.locate(cells[i].dataset, generate=True)
+        group = [cfgs[i] for i in pending]
+        train_cells(group, on_chunk=_budget_hook(group[0], deadline, on_chunk))
+    sampling = eval_sampling(cfgs[0], build_agent(cfgs[0]))
+    record = None if sampling is None else dataclasses.asdict(sampling)
+    out = []
+    for cell, cfg in zip(cells, cfgs, strict=True):
+        summary = sm.train_summary(
+            cell, cfg, Path(cfg.run_dir), record, sm.dataset_info(cell.dataset)
+        )
+        out.append(sm.write_summary(sm.summary_path(s.metrics, cell), summary))
+    return out
 
 
 def _evaluate_cell(cell: Cell, cfg: RunConfig, s: Settings) -> Path:
@@ -354,10 +416,15 @@ def _hms(seconds: float) -> str:
     return f"{h}:{m:02d}:{sec:02d}"
 
 
-def describe_plan(steps: list[tuple[Cell, Status]]) -> str:
+def describe_plan(steps: list[tuple[Cell, Status]], s: Settings | None = None) -> str:
+    """The plan, one line per cell; with `s`, which cells train in one program."""
+    groups = program_groups(steps, s) if s is not None and grouping(s) else {}
     lines = [f"{len(steps)} cells ({sum(st.needs_work for _, st in steps)} to run):"]
     for i, (cell, st) in enumerate(steps, 1):
-        lines.append(f"  [{i}/{len(steps)}] {cell.table}/{cell.key}: {st.action} ({st.detail})")
+        members = groups.get(cell, (cell,))
+        shared = _with(members, s) if members[0] == cell else f", in {members[0].key}'s program"
+        line = f"  [{i}/{len(steps)}] {cell.table}/{cell.key}: {st.action} ({st.detail})"
+        lines.append(line + shared)
     return "\n".join(lines)
 
 

@@ -70,22 +70,36 @@ def eval_history(run_dir: Path) -> tuple[list[int], list[list[float]], int | Non
 
 
 def train_cost(run_dir: Path) -> dict[str, Any]:
-    """Throughput and time of every session of a run (`run_info.json`, `metrics.jsonl`)."""
+    """Throughput and time of every session of a run (`run_info.json`, `metrics.jsonl`). A session
+    whose program several cells shared counts its time once per cell in `wall_s`/`compile_s`,
+    and divided among the cells in `*_share_s` and `device_hours`, so that sums over cells are
+    the device's time."""
     info = json.loads((run_dir / "run_info.json").read_text())
     sessions = info.get("sessions", [])
     run_s = sum(float(s.get("run_s", 0.0)) for s in sessions)
     compile_s = sum(sum(s.get("compile_s", {}).values()) for s in sessions)
+    cells = [max(1, int(s.get("cells_in_program") or 1)) for s in sessions]
+    run_share = sum(float(s.get("run_s", 0.0)) / n for s, n in zip(sessions, cells, strict=True))
+    compile_share = sum(
+        sum(s.get("compile_s", {}).values()) / n for s, n in zip(sessions, cells, strict=True)
+    )
     rows = read_metrics(run_dir)
     its = [r["train/iterations_per_s"] for r in rows if r.get("train/iterations_per_s")]
     eval_s = sum(r.get("eval/seconds") or 0.0 for r in rows)
     device = info.get("device", {})
+    shared = [s["runs_in_program"] for s in sessions if s.get("runs_in_program")]
     return {
         "train_iterations_per_s": float(np.median(its)) if its else None,
         "wall_s": round(run_s, 3),  # training + evaluations, without compiling
         "eval_s": round(eval_s, 3),
         "compile_s": round(compile_s, 3),
+        "wall_share_s": round(run_share, 3),
+        "compile_share_s": round(compile_share, 3),
         "sessions": len(sessions),
-        **_device_cost(device, run_s + compile_s),
+        **_device_cost(device, run_share + compile_share),
+        # How many runs (cells x seeds) shared the program and its devices, and with whom.
+        "runs_in_program": max(shared) if shared else None,
+        "shared_with": sorted({o for s in sessions for o in s.get("shared_with", [])}),
         "parallel": sessions[-1].get("parallel") if sessions else None,
     }
 

@@ -24,4 +24,7 @@ Run directories and resuming: see `rundir.py` (same run_dir/name + same config -
 last checkpoint; a new run never reuses an old directory). Contents: config.json, metrics.jsonl,
 tensorboard/, learning_curve.png, run_info.json, checkpoints/<step>/ (orbax).
 `checkpoint.load_policy(path)` returns a trained policy.
+
+Several datasets of one env in one compiled program: `loop.train_cells([cfg_a, cfg_b, ...])`
+(`group.py`; the experiments runner's `--group-datasets`), each run in its own directory as above.
 """

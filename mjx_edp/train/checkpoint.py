@@ -85,6 +85,17 @@ class Checkpointer:
         self._mngr.close()
 
 
+def latest_step(run_dir: str | os.PathLike) -> int | None:
+    """The run's latest complete checkpoint step (None: none), read without creating anything."""
+    if not checkpoint_dir(run_dir).is_dir():
+        return None
+    mngr = Checkpointer(run_dir, read_only=True)
+    try:
+        return mngr.latest_step()
+    finally:
+        mngr.close()
+
+
 def abstract_state(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int) -> TrainState:
     init, _ = make_train(cfg, agent, obs_dim, act_dim)
     return jax.eval_shape(

@@ -1,6 +1,7 @@
 """The training run: Python steps compiled chunks, logs, evaluates and checkpoints; nothing else.
 
     run_dir = train(RunConfig(...))
+    run_dirs = train_cells([cfg_a, cfg_b, ...])  # several datasets of one env: one program
 
 Order of one iteration: one compiled chunk of `train.chunk` updates for every seed (vmap) ->
 train metrics -> (every `eval.every`) one compiled evaluation of all seeds x episodes -> (every
@@ -13,38 +14,46 @@ episodes; the results of a seed do not depend on the device count. Several hosts
 runs the same command (`parallel.coordinator_address/num_processes/process_id`, or
 `parallel.distributed=true` where JAX detects them) with one shared `run_dir`; process 0 writes
 the run's files, every process takes part in checkpoints.
+
+Several runs in one program (`train_cells`, `group.py`): the datasets of one env trained with one
+configuration, under one more `vmap` over them. Each keeps its own run directory
+(`record.RunRecord`), written as a run of its own writes it, and its own checkpoints, so it can
+resume alone; run_info.json's sessions name the runs that shared the program (`shared_with`,
+`runs_in_program` = cells x seeds). Evaluation is one compiled program over every cell's seeds.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mjx_edp import parallel
-from mjx_edp.data import dataset as ds
 from mjx_edp.data import registry as data_registry
-from mjx_edp.eval import metrics as em
 from mjx_edp.eval.evaluator import make_evaluator, over_policies
-from mjx_edp.train import rundir, runinfo
-from mjx_edp.train.checkpoint import Checkpointer
+from mjx_edp.train import checkpoint as ck
+from mjx_edp.train import rundir
 from mjx_edp.train.config import ConfigError, RunConfig
-from mjx_edp.train.program import eval_key, make_train, state_sharding
+from mjx_edp.train.group import Layout, check_group
+from mjx_edp.train.program import state_sharding
+from mjx_edp.train.record import RunRecord
 from mjx_edp.train.setup import build_agent, build_env, eval_sampling, load_dataset, obs_stats
-from mjx_edp.train.sinks import MetricSink
 
 log = logging.getLogger(__name__)
 
 
 class TrainingDiverged(RuntimeError):
-    """A non-finite loss; the run stops, keeping its last good checkpoint."""
+    """A non-finite loss; the run stops, keeping its last good checkpoint. `run_dirs`: the runs
+    (of a program shared by several) whose loss was not finite."""
+
+    def __init__(self, message: str, run_dirs=()):
+        super().__init__(message)
+        self.run_dirs = list(run_dirs)
 
 
 def _timed_compile(jitted, *args):
@@ -53,78 +62,79 @@ def _timed_compile(jitted, *args):
     return compiled, time.perf_counter() - t0
 
 
-def _write_json(path: Path, obj) -> None:
-    if jax.process_index() != 0:  # several hosts: process 0 writes the run's files
-        return
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=str))
-    tmp.replace(path)
-
-
 def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> Path:
     """Run (or resume) training for a config; returns the run directory. `on_chunk(step)` is
     called after every chunk's metrics are written (tests use it to interrupt a run)."""
-    p = cfg.parallel
+    return train_cells([cfg], on_chunk=on_chunk)[0]
+
+
+def train_cells(
+    cfgs: list[RunConfig], *, on_chunk: Callable[[int], None] | None = None
+) -> list[Path]:
+    """Train several runs ("cells") in one compiled program, each in its own run directory as
+    `train` writes it; returns the run directories. The cells must differ only in dataset, seed
+    and run directory (`group.program_identity`: one env, algorithm and configuration). They
+    start together, or resume together from one step: if their last checkpoints differ, this
+    refuses (`ConfigError`); run them apart (each resumes alone), or in groups of one step."""
+    p = cfgs[0].parallel
     if p.wants_distributed:  # before anything touches a device
-        cfg.validate_parallel()
+        cfgs[0].validate_parallel()
         try:
             parallel.initialize_distributed(p.coordinator_address, p.num_processes, p.process_id)
         except (ValueError, RuntimeError) as e:
             raise ConfigError(f"parallel: jax.distributed.initialize failed: {e}") from None
     primary = jax.process_index() == 0
-    if jax.process_count() > 1 and not (cfg.run_dir or cfg.name):
+    if jax.process_count() > 1 and not all(c.run_dir or c.name for c in cfgs):
         raise ConfigError(
             f"{jax.process_count()} processes: give every one the same run_dir=... (or name=...) "
             "on a shared file system"
         )
-    cfg = cfg.resolve()
-    agent = build_agent(cfg)
-    shapes = data_registry.ENVS[cfg.env.name]
+    cfgs = [c.resolve() for c in cfgs]
+    agent = build_agent(cfgs[0])
+    shapes = data_registry.ENVS[cfgs[0].env.name]
     obs_dim, act_dim = shapes.obs_dim, shapes.act_dim
-    transitions, label = load_dataset(cfg, obs_dim, act_dim)  # fails before any file is touched
-    if cfg.dataset is None:
-        cfg = dataclasses.replace(cfg, dataset=label)
+    datasets = []
+    for i, c in enumerate(cfgs):  # fails before any file is touched
+        transitions, label = load_dataset(c, obs_dim, act_dim)
+        datasets.append(transitions)
+        if c.dataset is None:
+            cfgs[i] = dataclasses.replace(c, dataset=label)
+    check_group(cfgs)
+    cfg = cfgs[0]  # what the cells share
+    layout = Layout(tuple(cfgs))
     env = build_env(cfg)  # after the label: an ant-maze file names its maze
     if (int(env.observation_size), int(env.action_size)) != (obs_dim, act_dim):
         raise ConfigError(f"env {cfg.env.name} has shapes {env.observation_size}/{env.action_size}")
-    # Seeds split over the devices; the dataset and the scalars on every one of them.
+    # Runs (every cell's seeds) split over the devices; the data and the scalars on every one.
     try:
-        mesh = parallel.make_mesh(cfg.num_seeds, devices=p.devices)
-        eval_mesh = parallel.make_mesh(cfg.num_seeds, cfg.eval.episodes, devices=p.devices)
+        mesh = parallel.make_mesh(layout.runs, devices=p.devices)
+        eval_mesh = parallel.make_mesh(layout.runs, cfg.eval.episodes, devices=p.devices)
     except ValueError as e:
         raise ConfigError(f"parallel.{e}") from None
     if not primary:  # the others follow process 0's choice (new run or resume)
         _sync("mjx_edp.train.run_dir")
-    run_dir, resuming = rundir.choose(cfg)
-    mean, std = obs_stats(transitions)
+    chosen = _choose_run_dirs(cfgs)
+    resume_step = chosen[0][2]
     sampling = eval_sampling(cfg, agent)
-
+    records = [
+        RunRecord.open(c, d, resuming) for c, (d, resuming, _) in zip(cfgs, chosen, strict=True)
+    ]
     if primary:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        _write_json(run_dir / rundir.CONFIG_FILE, {"config": cfg.to_dict()})
         _sync("mjx_edp.train.run_dir")
-    info_path = run_dir / "run_info.json"
-    info = json.loads(info_path.read_text()) if resuming and info_path.exists() else {}
-    info.update(git=runinfo.git_revision(), versions=runinfo.versions(), device=runinfo.device())
-    sessions = info.setdefault("sessions", [])
 
     ts_sharding, whole = state_sharding(mesh), parallel.replicated(mesh)
-    init, train_chunk = make_train(cfg, agent, obs_dim, act_dim)
-    data = ds.to_device(transitions, whole)
-    ts = jax.jit(init, out_shardings=ts_sharding)(
-        jax.random.PRNGKey(cfg.seed), jnp.asarray(mean), jnp.asarray(std)
-    )
-    ckpt = Checkpointer(run_dir, keep=cfg.train.keep_checkpoints)
-    history: list[list[float]] = []  # per evaluation: per-seed mean score
-    history_steps: list[int] = []
-    resume_step = None
-    if resuming and ckpt.latest_step() is not None:
-        resume_step = ckpt.latest_step()
-        ts, meta = ckpt.restore(resume_step, ts)
-        ts = jax.device_put(ts, ts_sharding)
-        history, history_steps = meta["eval_history"], meta["eval_steps"]
-        log.info("resuming %s from step %d", run_dir, resume_step)
-    sink = MetricSink(run_dir, resume_step=resume_step if resuming else None) if primary else None
+    init, train_chunk = layout.make_train(agent, obs_dim, act_dim)
+    data = layout.data(datasets, whole)
+    init_args = layout.init_args([obs_stats(t) for t in datasets])
+    ts = jax.jit(init, out_shardings=ts_sharding)(*init_args)
+    if resume_step is not None:
+        states = [r.restore(resume_step, layout.cell_state(ts, d)) for d, r in enumerate(records)]
+        ts = jax.device_put(layout.stack_states(states), ts_sharding)
+        log.info(
+            "resuming %s from step %d", ", ".join(str(r.run_dir) for r in records), resume_step
+        )
+    for r in records:
+        r.open_sink(resume_step)
 
     evaluate = make_evaluator(
         env,
@@ -139,7 +149,8 @@ def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> P
     )
 
     def eval_args(step: int):
-        return parallel.shard((ts.agent, eval_key(cfg, step)), eval_mesh, parallel.SEEDS)
+        args = (ts.agent, layout.eval_keys(step))
+        return parallel.shard(args, eval_mesh, parallel.SEEDS)
 
     chunk_fn, t_chunk = _timed_compile(jit_chunk, ts, data)
     eval_fn, t_eval = _timed_compile(over_policies(evaluate, eval_mesh), *eval_args(0))
@@ -150,93 +161,72 @@ def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> P
         "eval_sampling": dataclasses.asdict(sampling) if sampling else None,
         "eval_backend": cfg.eval.backend,
         "parallel": {"train": parallel.describe(mesh), "eval": parallel.describe(eval_mesh)},
+        # Runs that shared this program and its devices: cells x seeds, and the other cells.
+        "runs_in_program": layout.runs,
+        "cells_in_program": len(records),
     }
-    sessions.append(session)
-    _write_json(info_path, info)
+    for r in records:
+        others = [str(o.run_dir) for o in records if o is not r]
+        r.start_session(dict(session, shared_with=others))
     log.info("compiled in %.1f s (chunk %.1f s, eval %.1f s)", t_chunk + t_eval, t_chunk, t_eval)
     log.info(
-        "devices: training %s, evaluation %s of %d %s",
+        "devices: training %s, evaluation %s of %d %s; %d runs in one program",
         dict(mesh.shape),
         dict(eval_mesh.shape),
         jax.device_count(),
         jax.devices()[0].device_kind,
+        layout.runs,
     )
 
-    def run_eval(step: int) -> dict:
+    def run_eval(step: int) -> list[dict]:
         t = time.perf_counter()
         result = jax.device_get(eval_fn(*eval_args(step)))
         dt = time.perf_counter() - t
-        s = em.summarize(cfg.env.name, result)
-        history.append([float(x) for x in s.pop("per_seed")])
-        history_steps.append(step)
-        h = np.asarray(history)
         env_steps = float(np.sum(result["lengths"]))
-        out = {f"eval/{k}": v for k, v in s.items()}
-        out["eval/oms"] = float(em.oms(h).mean())
-        out["eval/rat"] = float(em.rat(h).mean())
-        out["eval/oms_seed_std"] = float(em.oms(h).std())
-        out["eval/rat_seed_std"] = float(em.rat(h).std())
-        out["eval/seconds"] = dt
-        out["eval/env_steps_per_s"] = env_steps / max(dt, 1e-9)
-        if primary:
-            runinfo.plot_curve(
-                run_dir / "learning_curve.png",
-                history_steps,
-                history,
-                f"{cfg.dataset} {cfg.algo.name} ({cfg.num_seeds} seeds x {cfg.eval.episodes} ep.)",
-            )
-        return out
-
-    def save(step: int) -> None:
-        meta = {
-            "step": step,
-            "config": cfg.to_dict(),
-            "obs_dim": obs_dim,
-            "act_dim": act_dim,
-            "eval_history": history,
-            "eval_steps": history_steps,
-        }
-        ckpt.save(step, ts, meta)
+        return [
+            r.eval_row(layout.cell_result(result, d), step, dt, env_steps)
+            for d, r in enumerate(records)
+        ]
 
     ckpt_every = cfg.train.checkpoint_every or cfg.eval.every
     t0 = time.perf_counter()
     step = int(ts.step)
-    bar = _progress(cfg, step) if primary else None
+    bar = _progress(cfg, step, len(records)) if primary else None
     last_score = None
     try:
-        if step == 0 and cfg.eval.at_start and not history_steps:
-            m = run_eval(0)
-            _write(sink, 0, m)
+        if step == 0 and cfg.eval.at_start and not records[0].history_steps:
+            for r, m in zip(records, run_eval(0), strict=True):
+                r.write(0, m)
         while step < cfg.train.steps:
             t = time.perf_counter()
             new_ts, metrics = chunk_fn(ts, data)
             metrics = jax.device_get(metrics)
             dt = time.perf_counter() - t
             if not bool(metrics.pop("finite")):
-                bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
-                last = ckpt.latest_step()
-                kept = (
-                    f"the last good checkpoint is step {last} in {ckpt.directory}"
-                    if last is not None
-                    else "no checkpoint had been written yet"
-                )
-                raise TrainingDiverged(
-                    f"non-finite loss ({', '.join(bad)}) in the updates {step + 1}-"
-                    f"{step + cfg.train.chunk}; stopped, {kept}"
-                )
+                raise _diverged(layout, records, metrics, step)
             ts = new_ts
             step = int(ts.step)
-            row = {_ns("train", k): float(np.mean(v)) for k, v in metrics.items()}
-            row["train/iterations_per_s"] = cfg.train.chunk / dt
+            rows = [
+                {
+                    _ns("train", k): float(np.mean(v))
+                    for k, v in layout.cell_metrics(metrics, d).items()
+                }
+                for d in range(len(records))
+            ]
+            for row in rows:
+                row["train/iterations_per_s"] = cfg.train.chunk / dt
             if step % cfg.eval.every == 0 or step == cfg.train.steps:
-                row.update(run_eval(step))
-                last_score = row["eval/normalized_score"]
-            _write(sink, step, row)
+                for row, m in zip(rows, run_eval(step), strict=True):
+                    row.update(m)
+                last_score = np.mean([row["eval/normalized_score"] for row in rows])
+            for r, row in zip(records, rows, strict=True):
+                r.write(step, row)
             if step % ckpt_every == 0 or step == cfg.train.steps:
-                save(step)
+                for d, r in enumerate(records):
+                    r.save(step, layout.cell_state(ts, d), obs_dim, act_dim)
             if bar is not None:
                 bar.update(cfg.train.chunk)
-                post = {"it/s": f"{row['train/iterations_per_s']:.0f}"}
+                post = {"it/s": f"{rows[0]['train/iterations_per_s']:.0f}"}
                 if last_score is not None:
                     post["score"] = f"{last_score:.1f}"
                 bar.set_postfix(post)
@@ -245,18 +235,54 @@ def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> P
     finally:
         if bar is not None:
             bar.close()
-        if sink is not None:
-            sink.close()
-        session["to_step"] = step
-        session["run_s"] = round(time.perf_counter() - t0, 3)
-        _write_json(info_path, info)
-        ckpt.close()
-    return run_dir
+        run_s = time.perf_counter() - t0
+        for r in records:
+            r.close(step, run_s)
+    return [r.run_dir for r in records]
 
 
-def _write(sink: MetricSink | None, step: int, row: dict) -> None:
-    if sink is not None:
-        sink.write(step, row)
+def _choose_run_dirs(cfgs: list[RunConfig]) -> list[tuple[Path, bool, int | None]]:
+    """(run directory, resuming?, step to resume from) of every cell, checked before any file
+    is written: distinct directories, and one resume step for all."""
+    chosen = []
+    for c in cfgs:
+        path, resuming = rundir.choose(c)
+        chosen.append((path, resuming, ck.latest_step(path) if resuming else None))
+    paths = [str(p.resolve()) for p, _, _ in chosen]
+    if len(set(paths)) < len(paths):
+        raise ConfigError(f"cells of one program need their own run directories, got {paths}")
+    steps = {s for _, _, s in chosen}
+    if len(steps) > 1:
+        at = ", ".join(f"{p} at {'none' if s is None else s}" for p, _, s in chosen)
+        raise ConfigError(
+            f"cells of one program resume from one step, but their last checkpoints differ "
+            f"({at}); run them apart (each resumes alone) or in groups whose steps agree"
+        )
+    return chosen
+
+
+def _diverged(layout: Layout, records, metrics: dict, step: int) -> TrainingDiverged:
+    """The error naming, for every run whose chunk was not finite, the bad metrics and its last
+    good checkpoint (prefixed by the run's directory name when several runs share the program)."""
+    why, dirs = [], []
+    for d, r in enumerate(records):
+        m = layout.cell_metrics(metrics, d)
+        bad = [k for k, v in m.items() if not np.all(np.isfinite(v))]
+        if not bad:
+            continue
+        last = r.ckpt.latest_step()
+        kept = (
+            f"the last good checkpoint is step {last} in {r.ckpt.directory}"
+            if last is not None
+            else "no checkpoint had been written yet"
+        )
+        msg = (
+            f"non-finite loss ({', '.join(bad)}) in the updates {step + 1}-"
+            f"{step + r.cfg.train.chunk}; stopped, {kept}"
+        )
+        why.append(f"{r.run_dir.name}: {msg}" if layout.stacked else msg)
+        dirs.append(r.run_dir)
+    return TrainingDiverged("; ".join(why), dirs)
 
 
 def _sync(name: str) -> None:
@@ -270,9 +296,10 @@ def _ns(space: str, key: str) -> str:
     return key if key.startswith(space + "/") else f"{space}/{key}"
 
 
-def _progress(cfg: RunConfig, step: int):
+def _progress(cfg: RunConfig, step: int, cells: int):
     if not cfg.progress:
         return None
     from tqdm import tqdm
 
-    return tqdm(total=cfg.train.steps, initial=step, unit="it", desc=cfg.dataset, smoothing=0.3)
+    desc = cfg.dataset if cells == 1 else f"{cfg.dataset} +{cells - 1} datasets"
+    return tqdm(total=cfg.train.steps, initial=step, unit="it", desc=desc, smoothing=0.3)

@@ -1,11 +1,17 @@
 """The pure, compiled pieces of a run, PureJaxRL-style: `make_train(config, agent, ...)` returns
 `init(key) -> TrainState` and `train_chunk(state, data) -> (state, metrics)`, with every seed
 trained together under `vmap` and `chunk` updates fused in one `lax.scan` (batches sampled on
-device, `agents.run_updates`). The Python loop (`loop.py`) only calls them. `state_sharding(mesh)` says
-where a `TrainState` lives on several devices: seeds split, the rest on every device."""
+device). The Python loop (`loop.py`) only calls them. `state_sharding(mesh)` says where a
+`TrainState` lives on several devices: seeds split, the rest on every device.
+
+`make_run_fns` holds what one seed does (init, one chunk, batches from `sample(data, key,
+batch_size)`); `make_train` vmaps it over the seeds of one dataset, `group.make_group_train`
+over the seeds of several datasets at once (one flat run axis, so each run's ops keep the shapes
+of its solo run)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -15,14 +21,13 @@ from flax import struct
 from mjx_edp import parallel
 from mjx_edp.agents import td3bc
 from mjx_edp.agents.registry import Agent
-from mjx_edp.agents.updates import run_updates
-from mjx_edp.data.dataset import Transitions
+from mjx_edp.data.dataset import sample_batch
 from mjx_edp.train.config import RunConfig
 
 
 @struct.dataclass
 class TrainState:
-    agent: Any  # agent states stacked on a leading seed axis
+    agent: Any  # agent states stacked on a leading seed (run) axis
     rng: jax.Array  # (num_seeds, 2) training keys, split every chunk
     step: jax.Array  # () int32: updates done
     obs_mean: jax.Array  # normalizer stats of the dataset (TD3+BC uses them)
@@ -46,32 +51,56 @@ def eval_key(cfg: RunConfig, step: int) -> jax.Array:
     return jax.random.split(jax.random.fold_in(base, step), cfg.num_seeds)
 
 
-def make_train(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int):
+def scan_updates(update: Callable, state, draw: Callable, key: jax.Array, n: int):
+    """`n` calls of `update(state, draw(k_batch), k_update)` in one `lax.scan`: the ops of
+    `agents.run_updates`, with the batch sampler left to the caller."""
+
+    def body(state, key):
+        k_batch, k_update = jax.random.split(key)
+        return update(state, draw(k_batch), k_update)
+
+    return jax.lax.scan(body, state, jax.random.split(key, n))
+
+
+def make_run_fns(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int, sample: Callable):
+    """One seed's `init_one(key, obs_mean, obs_std) -> (agent state, key)` and
+    `chunk_one(state, key, data) -> (state, key, metrics)` (`train.chunk` updates, metrics
+    averaged over them), batches drawn by `sample(data, key, batch_size)`."""
     batch_size = agent.config.batch_size
-    chunk = cfg.train.chunk
+
+    def init_one(k, obs_mean, obs_std):
+        k_init, k_train = jax.random.split(k)
+        state = agent.init(k_init, obs_dim, act_dim)
+        if isinstance(state, td3bc.TD3BCState):
+            state = td3bc.with_obs_stats(state, obs_mean, obs_std)
+        return state, k_train
+
+    def chunk_one(state, key, data):
+        draw = lambda k: sample(data, k, batch_size)  # noqa: E731
+        key, k_chunk = jax.random.split(key)
+        state, metrics = scan_updates(agent.update, state, draw, k_chunk, cfg.train.chunk)
+        return state, key, jax.tree.map(lambda m: m.mean(0), metrics)
+
+    return init_one, chunk_one
+
+
+def after_chunk(ts: TrainState, states, rngs, metrics: dict, chunk: int):
+    """The state after a chunk, and its metrics with `finite`: no seed's loss was NaN/inf."""
+    finite = jnp.all(jnp.stack([jnp.isfinite(m).all() for m in jax.tree.leaves(metrics)]))
+    metrics = dict(metrics, finite=finite)
+    return ts.replace(agent=states, rng=rngs, step=ts.step + chunk), metrics
+
+
+def make_train(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int):
+    init_one, chunk_one = make_run_fns(cfg, agent, obs_dim, act_dim, sample_batch)
 
     def init(key: jax.Array, obs_mean: jax.Array, obs_std: jax.Array) -> TrainState:
         keys = jax.random.split(key, cfg.num_seeds)
-
-        def one(k):
-            k_init, k_train = jax.random.split(k)
-            state = agent.init(k_init, obs_dim, act_dim)
-            if isinstance(state, td3bc.TD3BCState):
-                state = td3bc.with_obs_stats(state, obs_mean, obs_std)
-            return state, k_train
-
-        states, rngs = jax.vmap(one)(keys)
+        states, rngs = jax.vmap(init_one, in_axes=(0, None, None))(keys, obs_mean, obs_std)
         return TrainState(states, rngs, jnp.zeros((), jnp.int32), obs_mean, obs_std)
 
-    def train_chunk(ts: TrainState, data: Transitions):
-        def one(state, key):
-            key, k_chunk = jax.random.split(key)
-            state, metrics = run_updates(agent.update, state, data, k_chunk, chunk, batch_size)
-            return state, key, jax.tree.map(lambda m: m.mean(0), metrics)
-
-        states, rngs, metrics = jax.vmap(one)(ts.agent, ts.rng)
-        finite = jnp.all(jnp.stack([jnp.isfinite(m).all() for m in jax.tree.leaves(metrics)]))
-        metrics = dict(metrics, finite=finite)
-        return ts.replace(agent=states, rng=rngs, step=ts.step + chunk), metrics
+    def train_chunk(ts: TrainState, data):
+        states, rngs, metrics = jax.vmap(chunk_one, in_axes=(0, 0, None))(ts.agent, ts.rng, data)
+        return after_chunk(ts, states, rngs, metrics, cfg.train.chunk)
 
     return init, train_chunk

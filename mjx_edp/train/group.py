@@ -1,0 +1,187 @@
+"""Several runs in one compiled program (issue 6: "batch whole rows of the table"): the datasets of
+one env, trained with one algorithm and one configuration. Each dataset is a *cell*; its seeds
+and those of the other cells lie on one flat run axis (cells x seeds, cell-major) that the
+program `vmap`s over, as a solo run's program does over its seeds; the devices split that axis.
+
+A run of a group is its solo run to float32 rounding, not bit for bit: its ops are the same, but
+XLA:CPU orders some batch reductions (the bias gradients, sums over the batch rows) by the size of
+the run axis, as it does for a solo run with more seeds (seed 0 of 4 seeds vs of 2 seeds differs
+in the last bits too). `tests/test_train_group.py` checks allclose (as for 1 vs N devices).
+
+- Data: the cells' datasets end to end in one on-device `Transitions` (no padding to the largest),
+  each run with its dataset's first row and size (`DatasetRows`). `sample_rows` draws
+  `randint(0, size)` as `sample_batch` does over a whole dataset and shifts it to those rows, so
+  with the same keys a run trains on the batches of its solo run.
+- State: a `TrainState` whose agent states and keys carry the run axis, normalizer stats one row
+  per cell (each dataset's own: TD3+BC normalizes), and one shared step. `Layout.cell_state(ts,
+  d)` is cell d's part in the layout of a solo run's state: what its own checkpoints hold, so a
+  cell can resume alone, and cells' checkpoints stack back into a group (`Layout.stack_states`).
+- Evaluation: one env for all cells, so all runs are the policy axis of one compiled evaluation.
+
+A `Layout` of one cell is a solo run: `program.make_train`'s program as it is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from mjx_edp.agents.registry import Agent
+from mjx_edp.data import dataset as ds
+from mjx_edp.data.dataset import Transitions
+from mjx_edp.train.config import ConfigError, RunConfig
+from mjx_edp.train.program import TrainState, after_chunk, eval_key, make_run_fns, make_train
+from mjx_edp.train.rundir import _diff
+
+
+@struct.dataclass
+class DatasetRows:
+    """One cell's dataset inside the group's: `rows[start:start + size]`."""
+
+    rows: Transitions  # every cell's dataset, end to end (shared by the runs, not vmapped)
+    start: jax.Array  # int32: () for one run, (runs,) for the program
+    size: jax.Array
+
+
+DATA_AXES = DatasetRows(rows=None, start=0, size=0)
+
+
+def sample_rows(data: DatasetRows, key: jax.Array, batch_size: int) -> Transitions:
+    """`sample_batch` over the cell's own rows: the same integer draw, shifted by `start`."""
+    idx = data.start + jax.random.randint(key, (batch_size,), 0, data.size)
+    return jax.tree.map(lambda x: jnp.take(x, idx, axis=0), data.rows)
+
+
+def concat_datasets(datasets: list[Transitions], seeds: int = 1) -> DatasetRows:
+    """Numpy datasets end to end, with each one's first row and size repeated for its `seeds`."""
+    sizes = np.array([int(d.obs.shape[0]) for d in datasets], np.int64)
+    if sizes.sum() >= 2**31:  # indices are int32
+        raise ConfigError(f"datasets of {sizes.sum()} rows together: too many for one program")
+    rows = jax.tree.map(
+        lambda *x: np.concatenate([np.asarray(a, np.float32) for a in x]), *datasets
+    )
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    per_run = lambda x: np.repeat(x, seeds).astype(np.int32)  # noqa: E731
+    return DatasetRows(rows, per_run(starts), per_run(sizes))
+
+
+def make_group_train(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int):
+    """`make_train` for several cells: `init(keys, means, stds)` with one key and normalizer
+    row per cell (each cell's seeds split from its key as a solo run's are), and
+    `train_chunk(state, rows)` over every run at once."""
+    init_one, chunk_one = make_run_fns(cfg, agent, obs_dim, act_dim, sample_rows)
+    seeds = cfg.num_seeds
+
+    def init(keys: jax.Array, obs_mean: jax.Array, obs_std: jax.Array) -> TrainState:
+        run_keys = jax.vmap(lambda k: jax.random.split(k, seeds))(keys).reshape(-1, 2)
+        per_run = lambda x: jnp.repeat(x, seeds, axis=0)  # noqa: E731
+        states, rngs = jax.vmap(init_one)(run_keys, per_run(obs_mean), per_run(obs_std))
+        return TrainState(states, rngs, jnp.zeros((), jnp.int32), obs_mean, obs_std)
+
+    def train_chunk(ts: TrainState, data: DatasetRows):
+        states, rngs, metrics = jax.vmap(chunk_one, in_axes=(0, 0, DATA_AXES))(
+            ts.agent, ts.rng, data
+        )
+        return after_chunk(ts, states, rngs, metrics, cfg.train.chunk)
+
+    return init, train_chunk
+
+
+def program_identity(cfg: RunConfig) -> dict:
+    """What cells must share to be one program: all but the dataset, the seed, where the run lives
+    and how it is shown; and the maze (ant-maze datasets of two mazes are two envs)."""
+    d = cfg.to_dict()
+    for key in ("dataset", "dataset_path", "seed", "run_dir", "runs_root", "name", "progress"):
+        d.pop(key)
+    d["maze"] = cfg.maze
+    return d
+
+
+def check_group(cfgs: list[RunConfig]) -> None:
+    first = program_identity(cfgs[0])
+    for c in cfgs[1:]:
+        diff = _diff(first, program_identity(c))
+        if diff:
+            raise ConfigError(
+                f"dataset {c.dataset} cannot share one program with {cfgs[0].dataset}: "
+                f"{'; '.join(diff[:4])}"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Where each cell's part of the program's state, data, metrics and evaluation lies."""
+
+    cfgs: tuple[RunConfig, ...]
+
+    @property
+    def stacked(self) -> bool:
+        return len(self.cfgs) > 1
+
+    @property
+    def runs(self) -> int:
+        """Training runs (cells x seeds) in the program."""
+        return len(self.cfgs) * self.cfgs[0].num_seeds
+
+    def make_train(self, agent: Agent, obs_dim: int, act_dim: int):
+        make = make_group_train if self.stacked else make_train
+        return make(self.cfgs[0], agent, obs_dim, act_dim)
+
+    def init_args(self, stats: list[tuple[np.ndarray, np.ndarray]]) -> tuple:
+        keys = [jax.random.PRNGKey(c.seed) for c in self.cfgs]
+        if not self.stacked:
+            return keys[0], jnp.asarray(stats[0][0]), jnp.asarray(stats[0][1])
+        return (
+            jnp.stack(keys),
+            jnp.asarray(np.stack([m for m, _ in stats])),
+            jnp.asarray(np.stack([s for _, s in stats])),
+        )
+
+    def data(self, datasets: list[Transitions], sharding) -> Any:
+        if not self.stacked:
+            return ds.to_device(datasets[0], sharding)
+        return jax.device_put(concat_datasets(datasets, self.cfgs[0].num_seeds), sharding)
+
+    def eval_keys(self, step: int) -> jax.Array:
+        return jnp.concatenate([eval_key(c, step) for c in self.cfgs])
+
+    def _runs_of(self, d: int) -> slice:
+        seeds = self.cfgs[0].num_seeds
+        return slice(d * seeds, (d + 1) * seeds)
+
+    def cell_state(self, ts: TrainState, d: int) -> TrainState:
+        if not self.stacked:
+            return ts
+        runs = self._runs_of(d)
+        return ts.replace(
+            agent=jax.tree.map(lambda x: x[runs], ts.agent),
+            rng=ts.rng[runs],
+            obs_mean=ts.obs_mean[d],
+            obs_std=ts.obs_std[d],
+        )
+
+    def stack_states(self, states: list[TrainState]) -> TrainState:
+        if not self.stacked:
+            return states[0]
+        return states[0].replace(
+            agent=jax.tree.map(lambda *x: jnp.concatenate(x), *(s.agent for s in states)),
+            rng=jnp.concatenate([s.rng for s in states]),
+            obs_mean=jnp.stack([s.obs_mean for s in states]),
+            obs_std=jnp.stack([s.obs_std for s in states]),
+        )
+
+    def cell_result(self, result: dict, d: int) -> dict:
+        """Cell d's (seeds, episodes) evaluation arrays out of the program's (runs, episodes)."""
+        if not self.stacked:
+            return result
+        return {k: np.asarray(v)[self._runs_of(d)] for k, v in result.items()}
+
+    def cell_metrics(self, metrics: dict, d: int) -> dict:
+        if not self.stacked:
+            return metrics
+        return {k: np.asarray(v)[self._runs_of(d)] for k, v in metrics.items()}
