@@ -83,6 +83,23 @@ def dataset_rows() -> list[str]:
     return lines
 
 
+def _missing_row(env: str, role: str, target: str) -> str:
+    """A policy that is not committed: not trained, or its run's final snapshot missed the
+    target (the run's `{env}-training.json` is committed with what it did reach)."""
+    from mjx_edp.data.generate import policy
+
+    log = policy.policy_path(f"{env}-training").with_suffix(".json")
+    if role != "expert" or not log.exists():
+        return f"| {env}-{role}.npz | {role} | not trained | | | {target} | |"
+    run = json.loads(log.read_text())
+    last = run["snapshots"][-1]
+    return (
+        f"| {env}-{role}.npz | {role} | not committed: the run's final snapshot "
+        f"(step {last['step']}) | {_fmt(last.get('return_mean'))} | "
+        f"{_fmt(last.get('normalized'))} (missed) | {target} | {run.get('device')} |"
+    )
+
+
 def policy_rows() -> list[str]:
     from mjx_edp.data.generate import CONTROLLER_STEM, policy
 
@@ -95,7 +112,7 @@ def policy_rows() -> list[str]:
         for role in ("medium", "expert"):
             side = policy.policy_path(f"{env}-{role}").with_suffix(".json")
             if not side.exists():
-                lines.append(f"| {env}-{role}.npz | {role} | not trained | | | {targets[role]} | |")
+                lines.append(_missing_row(env, role, targets[role]))
                 continue
             p = json.loads(side.read_text())
             lines.append(

@@ -420,7 +420,9 @@ def test_train_antmaze_tiny_then_success(tmp_path):
     assert antmaze_success.main(cli + ["--record"]) == 0
     after = json.loads((tmp_path / "antmaze-controller.json").read_text())
     assert set(after["success_rate"]) == {"umaze", "medium"}
-    assert after["sha256"] == prov["sha256"] and after["success_measured"]["medium"]["episodes"] == 4
+    assert (
+        after["sha256"] == prov["sha256"] and after["success_measured"]["medium"]["episodes"] == 4
+    )
     policy.load_policy(path)  # the npz still matches its sidecar
 
 
@@ -470,3 +472,23 @@ def test_committed_hopper_policies_meet_their_targets():
         s = step(s)
         assert float(s.done) == 0.0
     assert float(s.data.qpos[0]) > 1.0  # and moved forward
+
+
+def test_every_committed_policy_meets_its_target():
+    """No committed expert or medium file misses its D4RL target: a run that fell short commits
+    only what met it (walker2d and halfcheetah have no expert yet)."""
+    from pathlib import Path
+
+    root = Path(gen.__file__).parent / "policies"
+    found = {}
+    for path in sorted(root.glob("*-expert.npz")) + sorted(root.glob("*-medium.npz")):
+        _, prov = policy.load_policy(path)
+        env, role = path.stem.rsplit("-", 1)
+        found[path.stem] = prov["normalized"]
+        assert prov["role"] == role and prov["eval"]["actions"] == "sampled"
+        ok = prov["normalized"] >= 90 if role == "expert" else 30 <= prov["normalized"] <= 65
+        assert ok, f"{path.name}: normalized {prov['normalized']:.1f} misses the {role} target"
+        if role == "medium":  # the replay buffer ends where this medium snapshot was taken
+            replay = json.loads((root / f"{env}-replay.json").read_text())
+            assert replay["medium_step"] == prov["step"]
+    assert {"hopper-expert", "hopper-medium", "walker2d-medium", "halfcheetah-medium"} <= set(found)
