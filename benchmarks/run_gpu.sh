@@ -3,7 +3,8 @@
 #   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|quick|all]
 # `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
 # on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
-# `gen` is the 1M-transition generation benchmark. Copy the JSON/logs into benchmarks/results/
+# `gen` is the 1M-transition generation benchmark plus grouped training (3 datasets x 3 seeds in
+# one program vs one 3-seed run). Copy the JSON/logs into benchmarks/results/
 # and run `python scripts/speed_tables.py --gpu`.
 set -u
 PART=${1:-all}
@@ -41,4 +42,5 @@ fi
 if [ "$PART" = gen ] || [ "$PART" = all ]; then
   run generate_throughput_gpu 150 benchmarks/generate_throughput.py --transitions 1000000 \
     --num-envs 4096 --backend mjx --out "$OUT/generate_throughput_gpu.json"
+  run grouped_training_gpu 120 benchmarks/grouped_training.py --out "$OUT/grouped_training_gpu.json"
 fi

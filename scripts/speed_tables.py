@@ -135,6 +135,24 @@ def gen_table(r) -> list[str]:
     return out
 
 
+def group_table(r) -> list[str]:
+    solo, grp = r["solo"], r["grouped"]
+    return [
+        f"Grouped training (issue 6), `python benchmarks/grouped_training.py` ({r['agent']}, "
+        f"{r['device']}, chunks of {r['chunk']} updates):",
+        "",
+        "| program | runs | updates/s per run | updates/s, all runs | compile s |",
+        "|---|---:|---:|---:|---:|",
+        f"| solo: 1 dataset | {solo['runs']} | {solo['updates_per_s_per_run']:,.1f} | "
+        f"{solo['updates_per_s_total']:,.1f} | {solo['compile_s']:.1f} |",
+        f"| grouped: {grp['datasets']} datasets | {grp['runs']} | "
+        f"{grp['updates_per_s_per_run']:,.1f} | {grp['updates_per_s_total']:,.1f} | "
+        f"{grp['compile_s']:.1f} |",
+        "",
+        f"Ratio grouped / solo of all runs' updates/s: **{r['ratio_total_rate']:.2f}x**.",
+    ]
+
+
 TABLES = (
     ("env_throughput_{}.json", env_table),
     ("env_throughput_{}_hopper.json", env_table),
@@ -142,6 +160,7 @@ TABLES = (
     ("train_step_{}.json", train_table),
     ("eval_throughput_{}.json", eval_table),
     ("generate_throughput_{}.json", gen_table),
+    ("grouped_training_{}.json", group_table),
 )
 
 

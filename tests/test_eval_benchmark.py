@@ -6,6 +6,8 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pytest
+
 
 def test_eval_throughput_benchmark_smoke(tmp_path):
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "eval_throughput.py"
@@ -23,3 +25,18 @@ def test_eval_throughput_benchmark_smoke(tmp_path):
         assert 0 < row["env_steps"] <= row["episodes"] * 3
         assert row["env_steps_per_s"] > 0 and row["ratio_vs_sequential"] > 0
     assert result["cpu_ratio_bound_at_roofline"] > 0  # the ceiling of batching on this CPU
+
+
+@pytest.mark.slow
+def test_grouped_training_benchmark_smoke(tmp_path):
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "grouped_training.py"
+    spec = importlib.util.spec_from_file_location("grouped_training", script)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "bench.json"
+    args = ["--agent", "td3bc", "--seeds", "1", "--datasets", "2", "--chunk", "2", "--chunks", "1"]
+    assert bench.main(args + ["--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["solo"]["runs"] == 1 and result["grouped"]["runs"] == 2
+    assert result["ratio_total_rate"] > 0 and result["grouped"]["compile_s"] > 0
+    assert bench.main(["--datasets", "4"]) == 2  # only three dataset sizes are defined
