@@ -40,3 +40,20 @@ def test_grouped_training_benchmark_smoke(tmp_path):
     assert result["solo"]["runs"] == 1 and result["grouped"]["runs"] == 2
     assert result["ratio_total_rate"] > 0 and result["grouped"]["compile_s"] > 0
     assert bench.main(["--datasets", "4"]) == 2  # only three dataset sizes are defined
+
+
+def test_speed_tables_render_the_committed_results(tmp_path):
+    """Every committed benchmark JSON renders, and the README's speed sections are its output."""
+    import shutil
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("speed_tables", root / "scripts/speed_tables.py")
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)
+    for kind in ("cpu", "gpu"):
+        assert tables.tables(kind)  # each has at least one committed result
+    readme = tmp_path / "README.md"
+    shutil.copy(root / "README.md", readme)
+    tables.update_readme(str(readme))
+    assert readme.read_text() == (root / "README.md").read_text()  # regenerated = committed
+    assert "Grouped training" in tables.tables("cpu")
