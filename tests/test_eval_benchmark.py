@@ -8,12 +8,19 @@ from pathlib import Path
 
 import pytest
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load_script(relpath: str):
+    """A benchmark or script of the repo as a module (they are not part of the package)."""
+    spec = importlib.util.spec_from_file_location(Path(relpath).stem, ROOT / relpath)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
 
 def test_eval_throughput_benchmark_smoke(tmp_path):
-    script = Path(__file__).resolve().parents[1] / "benchmarks" / "eval_throughput.py"
-    spec = importlib.util.spec_from_file_location("eval_throughput", script)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _load_script("benchmarks/eval_throughput.py")
     out = tmp_path / "bench.json"
     args = ["--episodes", "3,6", "--horizon", "3", "--candidates", "2", "--nfe", "3"]
     args += ["--sequential-steps", "5", "--repeats", "1", "--out", str(out)]
@@ -29,10 +36,7 @@ def test_eval_throughput_benchmark_smoke(tmp_path):
 
 @pytest.mark.slow
 def test_grouped_training_benchmark_smoke(tmp_path):
-    script = Path(__file__).resolve().parents[1] / "benchmarks" / "grouped_training.py"
-    spec = importlib.util.spec_from_file_location("grouped_training", script)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _load_script("benchmarks/grouped_training.py")
     out = tmp_path / "bench.json"
     args = ["--agent", "td3bc", "--seeds", "1", "--datasets", "2", "--chunk", "2", "--chunks", "1"]
     assert bench.main(args + ["--out", str(out)]) == 0
@@ -46,14 +50,11 @@ def test_speed_tables_render_the_committed_results(tmp_path):
     """Every committed benchmark JSON renders, and the README's speed sections are its output."""
     import shutil
 
-    root = Path(__file__).resolve().parents[1]
-    spec = importlib.util.spec_from_file_location("speed_tables", root / "scripts/speed_tables.py")
-    tables = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tables)
+    tables = _load_script("scripts/speed_tables.py")
     for kind in ("cpu", "gpu"):
         assert tables.tables(kind)  # each has at least one committed result
     readme = tmp_path / "README.md"
-    shutil.copy(root / "README.md", readme)
+    shutil.copy(ROOT / "README.md", readme)
     tables.update_readme(str(readme))
-    assert readme.read_text() == (root / "README.md").read_text()  # regenerated = committed
+    assert readme.read_text() == (ROOT / "README.md").read_text()  # regenerated = committed
     assert "Grouped training" in tables.tables("cpu")

@@ -78,6 +78,12 @@ def _norm(state: TD3BCState, obs: jax.Array) -> jax.Array:
     return (obs - state.obs_mean) / state.obs_std
 
 
+def _smoothing_noise(cfg: TD3BCConfig, key: jax.Array, shape: tuple) -> jax.Array:
+    """TD3's target-policy smoothing noise: clip(policy_noise * N(0, I), +-noise_clip)."""
+    eps = jax.random.normal(key, shape)
+    return jnp.clip(cfg.policy_noise * eps, -cfg.noise_clip, cfg.noise_clip)
+
+
 def act(
     state: TD3BCState, obs: jax.Array, key: jax.Array = None, sampling_config=None
 ) -> jax.Array:
@@ -100,8 +106,7 @@ def act(
         return a
     cfg = state.config
     k_noise, k_select = jax.random.split(key)
-    eps = jax.random.normal(k_noise, (n - 1,) + a.shape, a.dtype)
-    noise = jnp.clip(cfg.policy_noise * eps, -cfg.noise_clip, cfg.noise_clip)
+    noise = _smoothing_noise(cfg, k_noise, (n - 1,) + a.shape)
     cands = jnp.concatenate([a[None], jnp.clip(a[None] + noise, -1.0, 1.0)])
     flat = cands.reshape(n, -1, state.act_dim)  # (N, rows, A), any leading obs axes as rows
     obs_flat = jnp.broadcast_to(obs_n.reshape(-1, obs_n.shape[-1]), flat.shape[:2] + obs.shape[-1:])
@@ -118,11 +123,7 @@ def update(state: TD3BCState, batch: Transitions, key: jax.Array):
     reward = transform_reward(batch.reward, cfg.reward_transform)
 
     # Critic: Eqn 14 with target-policy smoothing.
-    noise = jnp.clip(
-        cfg.policy_noise * jax.random.normal(key, batch.action.shape),
-        -cfg.noise_clip,
-        cfg.noise_clip,
-    )
+    noise = _smoothing_noise(cfg, key, batch.action.shape)
     a_next = jnp.clip(actor.apply(state.actor_target, next_obs) + noise, -1.0, 1.0)
     q_next = critic(state.critic_target, next_obs, a_next).min(0)
     y = reward + cfg.discount * (1.0 - batch.terminal) * q_next

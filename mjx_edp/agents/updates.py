@@ -57,18 +57,23 @@ def run_updates(
     key: jax.Array,
     num_updates: int,
     batch_size: int,
+    sample: Callable = sample_batch,
 ):
-    """`num_updates` calls of `update_fn(state, batch, key)` in one `lax.scan`, batches drawn inside.
+    """`num_updates` calls of `update_fn(state, batch, key)` in one `lax.scan`, batches drawn inside
+    by `sample(data, key, batch_size)` (default: uniform over a whole `Transitions`; grouped
+    training passes one over a cell's own rows, `train.group.sample_rows`).
 
     Returns the final state and the metrics of every step, stacked on a leading axis.
     """
 
     def body(state, key):
         k_batch, k_update = jax.random.split(key)
-        return update_fn(state, sample_batch(data, k_batch, batch_size), k_update)
+        return update_fn(state, sample(data, k_batch, batch_size), k_update)
 
     return jax.lax.scan(body, state, jax.random.split(key, num_updates))
 
 
 # jit-compiled form; the update function and the shapes are static.
-fused_updates = jax.jit(run_updates, static_argnames=("update_fn", "num_updates", "batch_size"))
+fused_updates = jax.jit(
+    run_updates, static_argnames=("update_fn", "num_updates", "batch_size", "sample")
+)

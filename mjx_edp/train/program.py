@@ -21,6 +21,7 @@ from flax import struct
 from mjx_edp import parallel
 from mjx_edp.agents import td3bc
 from mjx_edp.agents.registry import Agent
+from mjx_edp.agents.updates import run_updates
 from mjx_edp.data.dataset import sample_batch
 from mjx_edp.train.config import RunConfig
 
@@ -51,17 +52,6 @@ def eval_key(cfg: RunConfig, step: int) -> jax.Array:
     return jax.random.split(jax.random.fold_in(base, step), cfg.num_seeds)
 
 
-def scan_updates(update: Callable, state, draw: Callable, key: jax.Array, n: int):
-    """`n` calls of `update(state, draw(k_batch), k_update)` in one `lax.scan`: the ops of
-    `agents.run_updates`, with the batch sampler left to the caller."""
-
-    def body(state, key):
-        k_batch, k_update = jax.random.split(key)
-        return update(state, draw(k_batch), k_update)
-
-    return jax.lax.scan(body, state, jax.random.split(key, n))
-
-
 def make_run_fns(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int, sample: Callable):
     """One seed's `init_one(key, obs_mean, obs_std) -> (agent state, key)` and
     `chunk_one(state, key, data) -> (state, key, metrics)` (`train.chunk` updates, metrics
@@ -76,9 +66,10 @@ def make_run_fns(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int, sampl
         return state, k_train
 
     def chunk_one(state, key, data):
-        draw = lambda k: sample(data, k, batch_size)  # noqa: E731
         key, k_chunk = jax.random.split(key)
-        state, metrics = scan_updates(agent.update, state, draw, k_chunk, cfg.train.chunk)
+        state, metrics = run_updates(
+            agent.update, state, data, k_chunk, cfg.train.chunk, batch_size, sample
+        )
         return state, key, jax.tree.map(lambda m: m.mean(0), metrics)
 
     return init_one, chunk_one
