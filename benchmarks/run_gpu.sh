@@ -17,8 +17,9 @@ run() {  # run NAME LIMIT_S ARGS...: log to $OUT/NAME.log
   timeout "$limit" python3 "$@" 2>&1 | grep --line-buffered -v warp | tee "$OUT/$name.log"
 }
 if [ "$PART" = bench ] || [ "$PART" = all ]; then
-  run train_step_gpu 160 benchmarks/train_step.py --num-seeds 32 --chunks 3 --out "$OUT/train_step_gpu.json"
-  run env_throughput_gpu_hopper 90 benchmarks/env_throughput.py --envs hopper \
+  run train_step_gpu 200 benchmarks/train_step.py --num-seeds 32 --chunks 3 --unroll 4,10 \
+    --out "$OUT/train_step_gpu.json"
+  run env_throughput_gpu_hopper 60 benchmarks/env_throughput.py --envs hopper \
     --batch-sizes 16384,32768 --steps 100 --seconds 2 --native-steps 1000 \
     --out "$OUT/env_throughput_gpu_hopper.json"
   run env_throughput_gpu_antmaze 150 benchmarks/env_throughput.py --envs ant_maze_bare,ant_maze_large \
@@ -26,6 +27,11 @@ if [ "$PART" = bench ] || [ "$PART" = all ]; then
     --out "$OUT/env_throughput_gpu_antmaze.json"
   run eval_throughput_gpu 120 benchmarks/eval_throughput.py --horizon 1000 --episodes 100,1000 \
     --out "$OUT/eval_throughput_gpu.json"
+  # XLA's CUDA-graph command buffers extended to the scan's while loop: a separate process (XLA
+  # reads its flags once), compared with train_step_gpu.json's EDP-TD3 from the same machine.
+  XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
+    run train_step_gpu_cmdbuf 50 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
+    --out "$OUT/train_step_gpu_cmdbuf.json"
 fi
 if [ "$PART" = quick ]; then  # the headline figures only, in under 5 minutes on a fresh machine
   run train_step_gpu 90 benchmarks/train_step.py --agents EDP-TD3,TD3+BC --num-seeds 32 \

@@ -123,7 +123,7 @@ def fake_dataset(n: int = 100_000) -> Transitions:
     )
 
 
-def prepare_agent(name, data, batch, chunk, n_seeds):
+def prepare_agent(name, data, batch, chunk, n_seeds, unroll=1):
     """Compile the fused chunk; return (run-one-chunk callable, result dict with FLOPs/compile)."""
     agent = make_agent(name, batch_size=batch)
     key = jax.random.key(0)
@@ -138,7 +138,7 @@ def prepare_agent(name, data, batch, chunk, n_seeds):
         )
 
     def fused(s, k):
-        return run_updates(agent.update, s, data, k, chunk, batch)
+        return run_updates(agent.update, s, data, k, chunk, batch, unroll=unroll)
 
     if n_seeds == 1:
         fn, keys = jax.jit(fused), key
@@ -186,6 +186,12 @@ def main(argv=None):
     p.add_argument("--chunks", type=int, default=5, help="timed rounds (best and median kept)")
     p.add_argument("--num-seeds", type=int, default=1, help="also time N seeds vmapped")
     p.add_argument("--agents", default=",".join(AGENTS), help="comma-separated subset")
+    p.add_argument(
+        "--unroll",
+        default="",
+        help="comma-separated lax.scan unroll factors to time as well, for the first agent "
+        "and one seed (e.g. 2,4,8)",
+    )
     p.add_argument("--out", default=None, help="write JSON here")
     args = p.parse_args(argv)
 
@@ -224,6 +230,13 @@ def main(argv=None):
                 f"  compiled {label} x{n}: {runs[(label, n)][1]['compile_s']:.1f} s",
                 file=sys.stderr,
             )
+    unrolls = [int(u) for u in args.unroll.split(",") if u.strip()]
+    for u in unrolls:
+        runs[(labels[0], 1, u)] = prepare_agent(AGENTS[labels[0]], data, args.batch, chunk, 1, u)
+        print(
+            f"  compiled {labels[0]} unroll {u}: {runs[(labels[0], 1, u)][1]['compile_s']:.1f} s",
+            file=sys.stderr,
+        )
     # Round-robin timing: every round times the roofline chains and one chunk of every agent, so a
     # machine shared with other work slows all of them alike. Best and median over rounds.
     samples = {k: [] for k in list(chains) + list(runs)}
@@ -265,6 +278,16 @@ def main(argv=None):
             if lab in a:
                 ratios[f"{lab} / Diffusion-QL"] = a[lab]["it_per_s"] / a["Diffusion-QL"]["it_per_s"]
     report["ratios"] = ratios
+    if unrolls:  # same update, same seed: only the scan's unroll differs
+        base = a[labels[0]]["it_per_s"]
+        report["unroll"] = {
+            "agent": labels[0],
+            "it_per_s": {"1": base},
+            "compile_s": {"1": a[labels[0]]["compile_s"]},
+        }
+        for u in unrolls:
+            report["unroll"]["it_per_s"][str(u)] = chunk / min(samples[(labels[0], 1, u)])
+            report["unroll"]["compile_s"][str(u)] = runs[(labels[0], 1, u)][1]["compile_s"]
 
     print(
         f"\ndevice: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, batch {args.batch}"
@@ -295,6 +318,14 @@ def main(argv=None):
     for k, v in ratios.items():
         ref = "  (paper, GPU: 412/689 = 0.60)" if k.startswith("EDP-TD3 / TD3") else ""
         print(f"  {k:<24} {v:.2f}{ref}")
+    if unrolls:
+        un = report["unroll"]
+        print(f"lax.scan unroll, {un['agent']}, one seed (ratio to unroll 1):")
+        for u, its in un["it_per_s"].items():
+            print(
+                f"  unroll {u:>2}: {its:>9.1f} it/s  {its / un['it_per_s']['1']:.2f}x  "
+                f"(compile {un['compile_s'][u]:.1f} s)"
+            )
     if args.out:
         with open(args.out, "w") as f:
             json.dump(report, f, indent=2)

@@ -270,3 +270,18 @@ def test_td3bc_obs_normaliser():
     a1 = td3bc.act(state, data.obs[:4], None)
     a2 = td3bc._nets(state.config, 1)[0].apply(state.actor, (data.obs[:4] - mean) / std)
     np.testing.assert_allclose(a1, a2)
+
+
+def test_scan_unroll_changes_nothing_but_speed():
+    data = bandit(512)
+    agent = tiny("edp_td3")
+    state = agent.init(jax.random.key(0), 1, 1)
+    key = jax.random.key(1)
+    runs = [
+        jax.jit(lambda s, k, u=u: run_updates(agent.update, s, data, k, 4, 32, unroll=u))(
+            state, key
+        )
+        for u in (1, 2)
+    ]
+    for a, b in zip(jax.tree.leaves(runs[0]), jax.tree.leaves(runs[1]), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)

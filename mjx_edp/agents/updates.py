@@ -58,10 +58,15 @@ def run_updates(
     num_updates: int,
     batch_size: int,
     sample: Callable = sample_batch,
+    unroll: int = 1,
 ):
     """`num_updates` calls of `update_fn(state, batch, key)` in one `lax.scan`, batches drawn inside
     by `sample(data, key, batch_size)` (default: uniform over a whole `Transitions`; grouped
     training passes one over a cell's own rows, `train.group.sample_rows`).
+
+    `unroll` is `lax.scan`'s: on a GPU, where one update at batch 256 is a few hundred
+    microseconds of small kernels, unrolling trades compile time for less loop overhead
+    (`benchmarks/train_step.py --unroll` measures it). Results are the same for any value.
 
     Returns the final state and the metrics of every step, stacked on a leading axis.
     """
@@ -70,10 +75,10 @@ def run_updates(
         k_batch, k_update = jax.random.split(key)
         return update_fn(state, sample(data, k_batch, batch_size), k_update)
 
-    return jax.lax.scan(body, state, jax.random.split(key, num_updates))
+    return jax.lax.scan(body, state, jax.random.split(key, num_updates), unroll=unroll)
 
 
 # jit-compiled form; the update function and the shapes are static.
 fused_updates = jax.jit(
-    run_updates, static_argnames=("update_fn", "num_updates", "batch_size", "sample")
+    run_updates, static_argnames=("update_fn", "num_updates", "batch_size", "sample", "unroll")
 )
