@@ -30,7 +30,7 @@ for run in $RUNS; do
       | grep --line-buffered -v warp > "$OUT/antmaze.log" &
   else
     python3 -m mjx_edp.data.generate.train_behaviour "$run" --steps "${STEPS[$run]}" \
-      --snapshots 100 --time-budget "$SAC_SECONDS" --out "$POL" 2>&1 \
+      --snapshots 100 --expert best --time-budget "$SAC_SECONDS" --out "$POL" 2>&1 \
       | grep --line-buffered -v warp > "$OUT/$run.log" &
   fi
 done

@@ -361,12 +361,19 @@ def test_snapshots_to_evaluate_keeps_last_and_near_medium():
     log = [
         {"step": s, "eval/episode_reward": expert * f} for s, f in ((1, 0.02), (2, 0.4), (3, 1.0))
     ]
-    args = argparse.Namespace(env="hopper", eval_all=False)
+    args = argparse.Namespace(env="hopper", eval_all=False, expert="last", expert_candidates=3)
     assert 30 < scores.normalized_score("hopper", expert * 0.4) < 65
     assert train_behaviour._snapshots_to_evaluate([1, 2, 3, 4], log, args) == {1, 3}
     assert train_behaviour._snapshots_to_evaluate([1, 2, 3], [], args) == {0, 1, 2}  # no scores
     args.eval_all = True
     assert train_behaviour._snapshots_to_evaluate([1, 2, 3, 4], log, args) == {0, 1, 2, 3}
+    # --expert best: the last 3 snapshots are evaluated and the best of them is the expert
+    args.eval_all, args.expert = False, "best"
+    assert train_behaviour._snapshots_to_evaluate([1, 2, 3, 4, 5], log, args) == {1, 2, 3, 4}
+    rows = [{"evaluated": True, "return_mean": r} for r in (10.0, 3000.0, 2000.0, 2900.0, 2500.0)]
+    assert train_behaviour.pick_expert(rows, args) == 3  # 3000 at index 1 is not a finalist
+    args.expert = "last"
+    assert train_behaviour.pick_expert(rows, args) == 4
 
 
 def test_train_behaviour_from_empty_checkpoint_dir(tmp_path, capsys):

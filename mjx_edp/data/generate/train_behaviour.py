@@ -84,6 +84,7 @@ def _snapshots_to_evaluate(steps: list[int], brax_log: list[dict], args) -> set[
     last = len(steps) - 1
     if args.eval_all:
         return set(range(len(steps)))
+    finalists = set(range(max(0, last + 1 - _finalists(args)), last + 1))
     brax = {
         r["step"]: scores.normalized_score(args.env, r["eval/episode_reward"])
         for r in brax_log
@@ -93,7 +94,24 @@ def _snapshots_to_evaluate(steps: list[int], brax_log: list[dict], args) -> set[
         return set(range(len(steps)))
     lo, hi = MEDIUM_RANGE[0] - 15, MEDIUM_RANGE[1] + 15
     near = {i for i, s in enumerate(steps) if lo <= brax.get(s, float("nan")) <= hi}
-    return near | {last}
+    return near | finalists
+
+
+def _finalists(args) -> int:
+    """How many of the last snapshots compete for expert: 1 (the last) unless `--expert best`."""
+    return args.expert_candidates if args.expert == "best" else 1
+
+
+def pick_expert(rows: list[dict], args) -> int:
+    """The expert snapshot: the last one, or with `--expert best` the highest sampled-action
+    return among the last `--expert-candidates`. Why offer `best`: late in SAC training on
+    walker2d, the return of consecutive snapshots swings by 20+ normalized points, so "the last"
+    is a coin toss between a converged policy and a dip; choosing among late snapshots by the
+    behaviour policy's own evaluation is how a converged policy is found, and touches none of the
+    offline-RL evaluation."""
+    last = len(rows) - 1
+    pool = [i for i in range(max(0, last + 1 - _finalists(args)), last + 1) if rows[i]["evaluated"]]
+    return max(pool, key=lambda i: rows[i]["return_mean"]) if pool else last
 
 
 def gpu_command(env: str, steps: int, out: str) -> str:
@@ -208,7 +226,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             )
     if not rows:
         raise RuntimeError("Brax saved no checkpoint: use more --steps or --snapshots")
-    expert_i = len(rows) - 1
+    expert_i = pick_expert(rows, args)
     evaluated = [i for i, r in enumerate(rows) if r["evaluated"]]
     pool = [i for i in evaluated if i < expert_i] or [expert_i]
     medium_i = pool[pick_medium([rows[i] for i in pool], rows[expert_i]["return_mean"])]
@@ -226,6 +244,11 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "hyperparameters": hyper,
         "train_seconds": None if train_seconds is None else round(train_seconds, 1),
         "eval": {"steps": args.eval_steps, "envs": args.eval_envs, "actions": "sampled"},
+        "expert_selection": (
+            "last snapshot"
+            if _finalists(args) == 1
+            else f"best sampled return of the last {_finalists(args)} snapshots"
+        ),
     }
     for role, i in (("expert", expert_i), ("medium", medium_i)):
         prov = dict(base, role=role, **rows[i])
@@ -287,6 +310,14 @@ def parse(argv=None) -> argparse.Namespace:
         action="store_true",
         help="evaluate every snapshot (default: the last and those near medium level)",
     )
+    p.add_argument(
+        "--expert",
+        choices=["last", "best"],
+        default="last",
+        help="expert snapshot: the last, or the best (sampled-action return) of the last "
+        "--expert-candidates",
+    )
+    p.add_argument("--expert-candidates", type=int, default=5)
     p.add_argument(
         "--time-budget",
         type=float,
