@@ -182,7 +182,10 @@ def render() -> str:
         "",
         "All of them in one 10-minute GPU job, each run stopped by its wall-clock budget right "
         "after a snapshot (its provenance then records the steps trained and "
-        "`stopped_by_time_budget`): `OUT=/tmp/pol bash scripts/train_policies_gpu.sh 330 270`.",
+        "`stopped_by_time_budget`): `OUT=/tmp/pol bash scripts/train_policies_gpu.sh 330 270`. "
+        "`--expert best` makes the expert the best (sampled-action return) of the last 5 "
+        "snapshots rather than the last one: late in training walker2d's snapshots swing by 20+ "
+        "normalized points from one to the next.",
         "",
         "On CPU (slow, but it works: a policy whose `device` above says `cpu` was made this way; "
         "about 1.5 hours for hopper on 2 cores). Brax SAC with one update per environment step:",

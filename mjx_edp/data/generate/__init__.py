@@ -74,10 +74,12 @@ def device_name() -> str:
     return f"{d.platform}:{getattr(d, 'device_kind', d.platform)} x{jax.device_count()}"
 
 
-def train_behaviour_command(env: str) -> str:
+def train_behaviour_command(
+    env: str, steps: int | None = None, out: str = "mjx_edp/data/generate/policies"
+) -> str:
     return (
-        f"python -m mjx_edp.data.generate.train_behaviour {env} --steps {TRAIN_STEPS[env]} "
-        "--out mjx_edp/data/generate/policies"
+        f"python -m mjx_edp.data.generate.train_behaviour {env} "
+        f"--steps {steps or TRAIN_STEPS[env]} --expert best --out {out}"
     )
 
 

@@ -35,7 +35,7 @@ import jax
 import numpy as np
 
 from mjx_edp.data import scores
-from mjx_edp.data.generate import budget, collector, policy
+from mjx_edp.data.generate import budget, collector, policy, train_behaviour_command
 
 MEDIUM_RANGE = (30.0, 65.0)
 
@@ -112,10 +112,6 @@ def pick_expert(rows: list[dict], args) -> int:
     last = len(rows) - 1
     pool = [i for i in range(max(0, last + 1 - _finalists(args)), last + 1) if rows[i]["evaluated"]]
     return max(pool, key=lambda i: rows[i]["return_mean"]) if pool else last
-
-
-def gpu_command(env: str, steps: int, out: str) -> str:
-    return f"python -m mjx_edp.data.generate.train_behaviour {env} --steps {steps} --out {out}"
 
 
 def _load_checkpoints(ckpt_dir: Path):
@@ -345,7 +341,7 @@ def main(argv=None) -> int:
     if jax.default_backend() == "cpu":
         print(
             "note: training on CPU; real behaviour policies are GPU work. On a GPU run:\n  "
-            + gpu_command(args.env, args.steps, args.out),
+            + train_behaviour_command(args.env, args.steps, args.out),
             file=sys.stderr,
         )
     summary = train(args)
