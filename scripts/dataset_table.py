@@ -84,17 +84,25 @@ def dataset_rows() -> list[str]:
 
 
 def _missing_row(env: str, role: str, target: str) -> str:
-    """A policy that is not committed: not trained, or its run's final snapshot missed the
-    target (the run's `{env}-training.json` is committed with what it did reach)."""
+    """A policy that is not committed: not trained, or its run's expert snapshot missed the
+    target (the run's `{env}-training.json`, or `{env}-expert-training.json` of a later
+    `--only-expert` run, is committed with what it did reach)."""
     from mjx_edp.data.generate import policy
 
-    log = policy.policy_path(f"{env}-training").with_suffix(".json")
-    if role != "expert" or not log.exists():
+    logs = [
+        policy.policy_path(f"{env}-{s}").with_suffix(".json")
+        for s in ("expert-training", "training")
+    ]
+    logs = [p for p in logs if p.exists()]
+    if role != "expert" or not logs:
         return f"| {env}-{role}.npz | {role} | not trained | | | {target} | |"
-    run = json.loads(log.read_text())
-    last = run["snapshots"][-1]
+    run = json.loads(logs[0].read_text())
+    last = run["snapshots"][run.get("expert_index", -1)]
+    which = (
+        "final" if run.get("expert_index", -1) in (-1, len(run["snapshots"]) - 1) else "best late"
+    )
     return (
-        f"| {env}-{role}.npz | {role} | not committed: the run's final snapshot "
+        f"| {env}-{role}.npz | {role} | not committed: the run's {which} snapshot "
         f"(step {last['step']}) | {_fmt(last.get('return_mean'))} | "
         f"{_fmt(last.get('normalized'))} (missed) | {target} | {run.get('device')} |"
     )

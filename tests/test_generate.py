@@ -328,6 +328,26 @@ def test_train_behaviour_tiny_then_generate(tmp_path, monkeypatch):
     b, prov = policy.load_policy(again / "hopper-expert.npz")
     assert prov["postprocessed_from_checkpoints"] and prov["total_steps"] == 2000
     assert all(np.array_equal(a[k], b[k]) for k in a)
+    # --only-expert --expert best: the better of the 2 snapshots, and no medium/replay files
+    best = tmp_path / "best"
+    argv3 = argv2[:3] + [
+        "--out",
+        str(best),
+        "--only-expert",
+        "--expert",
+        "best",
+        "--expert-candidates",
+        "2",
+    ]
+    assert train_behaviour.main(argv3 + argv[5:]) == 0
+    assert sorted(p.name for p in best.iterdir()) == [
+        "hopper-expert-training.json",
+        "hopper-expert.json",
+        "hopper-expert.npz",
+    ]
+    chosen = json.loads((best / "hopper-expert.json").read_text())
+    top = max(summary["snapshots"], key=lambda r: r["return_mean"])
+    assert chosen["step"] == top["step"] and chosen["expert_selection"].startswith("best")
     monkeypatch.setenv("MJX_EDP_POLICY_DIR", str(out))
     for name in ("hopper-medium", "hopper-medium-replay", "hopper-medium-expert"):
         data, _ = gen.generate_arrays(name, transitions=400, num_envs=4, progress=False)

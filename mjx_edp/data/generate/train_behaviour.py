@@ -11,12 +11,14 @@ function), then evaluated with *our* collector and the stochastic policy, the wa
 be collected: mean return over the complete episodes of `--eval-steps` env steps.
 
 Written to `--out`:
-- `{env}-expert.npz` (+ .json): the final snapshot (target: D4RL normalized >= 90);
+- `{env}-expert.npz` (+ .json): the final snapshot, or with `--expert best` the best of the last
+  few (target: D4RL normalized >= 90);
 - `{env}-medium.npz`: the snapshot whose return is nearest 1/3 of the expert's, preferring
   normalized scores in [30, 65] (D4RL's medium);
 - `{env}-replay/step_*.npz` and `{env}-replay.json`: every snapshot up to medium, for the
   reconstructed `medium-replay` buffer (`generate/__init__.py` explains how);
 - `{env}-training.json`: every snapshot's step, return and normalized score.
+With `--only-expert`, just `{env}-expert.npz` and `{env}-expert-training.json`.
 """
 
 from __future__ import annotations
@@ -85,6 +87,8 @@ def _snapshots_to_evaluate(steps: list[int], brax_log: list[dict], args) -> set[
     if args.eval_all:
         return set(range(len(steps)))
     finalists = set(range(max(0, last + 1 - _finalists(args)), last + 1))
+    if getattr(args, "only_expert", False):
+        return finalists
     brax = {
         r["step"]: scores.normalized_score(args.env, r["eval/episode_reward"])
         for r in brax_log
@@ -223,9 +227,6 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if not rows:
         raise RuntimeError("Brax saved no checkpoint: use more --steps or --snapshots")
     expert_i = pick_expert(rows, args)
-    evaluated = [i for i, r in enumerate(rows) if r["evaluated"]]
-    pool = [i for i in evaluated if i < expert_i] or [expert_i]
-    medium_i = pool[pick_medium([rows[i] for i in pool], rows[expert_i]["return_mean"])]
     base = {
         "script": "mjx_edp.data.generate.train_behaviour",
         "algorithm": "brax SAC (mjx_edp.envs.brax_adapter.sac_train)",
@@ -246,6 +247,16 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             else f"best sampled return of the last {_finalists(args)} snapshots"
         ),
     }
+    if args.only_expert:  # medium and its replay buffer stay those of another run
+        prov = dict(base, role="expert", **rows[expert_i])
+        policy.save_policy(out / f"{args.env}-expert.npz", snaps[expert_i], prov)
+        summary = dict(base, snapshots=rows, brax_eval=brax_log, expert_index=expert_i)
+        path = out / f"{args.env}-expert-training.json"
+        path.write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
+    evaluated = [i for i, r in enumerate(rows) if r["evaluated"]]
+    pool = [i for i in evaluated if i < expert_i] or [expert_i]
+    medium_i = pool[pick_medium([rows[i] for i in pool], rows[expert_i]["return_mean"])]
     for role, i in (("expert", expert_i), ("medium", medium_i)):
         prov = dict(base, role=role, **rows[i])
         policy.save_policy(out / f"{args.env}-{role}.npz", snaps[i], prov)
@@ -260,7 +271,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "note": "snapshot k acted from the previous snapshot's step to its own",
     }
     (out / f"{args.env}-replay.json").write_text(json.dumps(manifest, indent=2) + "\n")
-    summary = dict(base, snapshots=rows, brax_eval=brax_log, medium_index=medium_i)
+    summary = dict(
+        base, snapshots=rows, brax_eval=brax_log, expert_index=expert_i, medium_index=medium_i
+    )
     (out / f"{args.env}-training.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
@@ -315,6 +328,13 @@ def parse(argv=None) -> argparse.Namespace:
     )
     p.add_argument("--expert-candidates", type=int, default=5)
     p.add_argument(
+        "--only-expert",
+        action="store_true",
+        help="evaluate only the expert's candidates and write {env}-expert.npz and "
+        "{env}-expert-training.json: the medium policy and its replay buffer stay those of "
+        "another run (e.g. a longer run for the expert, as D4RL's came from separate runs)",
+    )
+    p.add_argument(
         "--time-budget",
         type=float,
         default=None,
@@ -349,8 +369,12 @@ def main(argv=None) -> int:
         if r["evaluated"]:
             keys = ("step", "return_mean", "normalized", "episodes")
             print(json.dumps({k: r[k] for k in keys}))
+    expert = summary["snapshots"][summary["expert_index"]]["normalized"]
+    if args.only_expert:
+        print(f"wrote {args.out}/{args.env}-expert.npz")
+        print(f"{'target met' if expert >= 90 else 'TARGET MISSED'}: expert {expert:.1f} (>= 90)")
+        return 0
     print(f"wrote {args.out}/{args.env}-{{expert,medium}}.npz, {args.env}-replay/, manifests")
-    expert = summary["snapshots"][-1]["normalized"]
     medium = summary["snapshots"][summary["medium_index"]]["normalized"]
     replay = summary["medium_index"] + 1
     ok = expert >= 90 and MEDIUM_RANGE[0] <= medium <= MEDIUM_RANGE[1]
