@@ -33,9 +33,9 @@ if [ "$PART" = bench ] || [ "$PART" = all ]; then
     run train_step_gpu_cmdbuf 50 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
     --out "$OUT/train_step_gpu_cmdbuf.json"
 fi
-if [ "$PART" = quick ]; then  # the headline figures only, in under 5 minutes on a fresh machine
-  run train_step_gpu 90 benchmarks/train_step.py --agents EDP-TD3,TD3+BC --num-seeds 32 \
-    --chunks 3 --out "$OUT/train_step_gpu.json"
+if [ "$PART" = quick ]; then  # the headline figures only, in under 6 minutes on a fresh machine
+  run train_step_gpu 100 benchmarks/train_step.py --agents EDP-TD3,TD3+BC --num-seeds 32 \
+    --chunks 3 --unroll 4,10 --out "$OUT/train_step_gpu.json"
   run env_throughput_gpu_hopper 50 benchmarks/env_throughput.py --envs hopper \
     --batch-sizes 32768 --steps 100 --seconds 2 --native-steps 1000 \
     --out "$OUT/env_throughput_gpu_hopper.json"
@@ -44,6 +44,9 @@ if [ "$PART" = quick ]; then  # the headline figures only, in under 5 minutes on
     --out "$OUT/env_throughput_gpu_antmaze.json"
   run eval_throughput_gpu 100 benchmarks/eval_throughput.py --horizon 1000 --episodes 1000 \
     --sequential-steps 200 --repeats 1 --out "$OUT/eval_throughput_gpu.json"
+  XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
+    run train_step_gpu_cmdbuf 45 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
+    --out "$OUT/train_step_gpu_cmdbuf.json"
 fi
 if [ "$PART" = gen ] || [ "$PART" = all ]; then
   run generate_throughput_gpu 150 benchmarks/generate_throughput.py --transitions 1000000 \
