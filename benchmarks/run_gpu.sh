@@ -36,10 +36,8 @@ fi
 if [ "$PART" = quick ]; then  # the headline figures only, in under 6 minutes on a fresh machine
   run train_step_gpu 100 benchmarks/train_step.py --agents EDP-TD3,TD3+BC --num-seeds 32 \
     --chunks 3 --unroll 4,10 --out "$OUT/train_step_gpu.json"
-  run env_throughput_gpu_hopper 50 benchmarks/env_throughput.py --envs hopper \
-    --batch-sizes 32768 --steps 100 --seconds 2 --native-steps 1000 \
-    --out "$OUT/env_throughput_gpu_hopper.json"
-  run env_throughput_gpu_antmaze 60 benchmarks/env_throughput.py --envs ant_maze_large \
+  # (hopper's figure is in `bench`; ant-maze large's compile alone took over 60 s on an H200)
+  run env_throughput_gpu_antmaze 120 benchmarks/env_throughput.py --envs ant_maze_large \
     --batch-sizes 16384 --steps 100 --seconds 2 --native-steps 500 \
     --out "$OUT/env_throughput_gpu_antmaze.json"
   run eval_throughput_gpu 100 benchmarks/eval_throughput.py --horizon 1000 --episodes 1000 \
