@@ -18,6 +18,12 @@ last checkpoint differs from the others' (a solo run's, or a kill between the gr
 trains in a group of its own step. A group whose run diverges drops the diverged cells (reported)
 and goes on with the rest from their last checkpoint.
 
+Algorithms are not grouped ("several algorithms of one shape", issue 6): what a program gains
+from more runs is `vmap` turning the same update into wider kernels (one EDP-TD3 run 2,270 it/s,
+32 vmapped 21,123 it/s in total on an H200). EDP-TD3/CRR/IQL and diffusion BC are different
+update functions: in one program they share no kernel and run one after another on the device's
+stream, so batching them buys nothing over running their groups in turn.
+
 One length per table: `Settings.steps` (default the paper's, 2M gym / 1M ant-maze steps, Table 3)
 applies to every cell. A summary of the same cell at a shorter length is extended (the run
 resumes past its end); one at a longer length, or with other seeds / episodes / config, is a
