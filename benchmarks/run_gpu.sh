@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU benchmark set, as run on one H100/H200 (results under ${OUT:-benchmarks/results}).
-#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|quick|all]
+#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|quick|tune|all]
 # `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
 # on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
 # `gen` is the 1M-transition generation benchmark plus grouped training (3 datasets x 3 seeds in
@@ -45,6 +45,16 @@ if [ "$PART" = quick ]; then  # the headline figures only, in under 6 minutes on
   XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
     run train_step_gpu_cmdbuf 45 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
     --out "$OUT/train_step_gpu_cmdbuf.json"
+fi
+if [ "$PART" = tune ]; then  # under 5 minutes: the two levers for one EDP-TD3 run, and ant-maze large
+  run train_step_gpu_unroll 90 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 --unroll 4,10 \
+    --out "$OUT/train_step_gpu_unroll.json"
+  XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
+    run train_step_gpu_cmdbuf 45 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
+    --out "$OUT/train_step_gpu_cmdbuf.json"
+  run env_throughput_gpu_antmaze 120 benchmarks/env_throughput.py --envs ant_maze_large \
+    --batch-sizes 16384 --steps 100 --seconds 2 --native-steps 500 \
+    --out "$OUT/env_throughput_gpu_antmaze.json"
 fi
 if [ "$PART" = gen ] || [ "$PART" = all ]; then
   run generate_throughput_gpu 150 benchmarks/generate_throughput.py --transitions 1000000 \
