@@ -16,6 +16,14 @@ run() {  # run NAME LIMIT_S ARGS...: log to $OUT/NAME.log
   local name=$1 limit=$2; shift 2
   timeout "$limit" python3 "$@" 2>&1 | grep --line-buffered -v warp | tee "$OUT/$name.log"
 }
+# EDP-TD3 with XLA's CUDA-graph command buffers extended to the scan's while loop: a separate
+# process (XLA reads its flags once), compared with train_step_gpu.json's EDP-TD3 from the same
+# machine.   run_cmdbuf LIMIT_S
+run_cmdbuf() {
+  XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
+    run train_step_gpu_cmdbuf "$1" benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
+    --out "$OUT/train_step_gpu_cmdbuf.json"
+}
 if [ "$PART" = bench ] || [ "$PART" = all ]; then
   run train_step_gpu 200 benchmarks/train_step.py --num-seeds 32 --chunks 3 --unroll 4,10 \
     --out "$OUT/train_step_gpu.json"
@@ -27,11 +35,7 @@ if [ "$PART" = bench ] || [ "$PART" = all ]; then
     --out "$OUT/env_throughput_gpu_antmaze.json"
   run eval_throughput_gpu 120 benchmarks/eval_throughput.py --horizon 1000 --episodes 100,1000 \
     --out "$OUT/eval_throughput_gpu.json"
-  # XLA's CUDA-graph command buffers extended to the scan's while loop: a separate process (XLA
-  # reads its flags once), compared with train_step_gpu.json's EDP-TD3 from the same machine.
-  XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
-    run train_step_gpu_cmdbuf 50 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
-    --out "$OUT/train_step_gpu_cmdbuf.json"
+  run_cmdbuf 50
 fi
 if [ "$PART" = quick ]; then  # the headline figures only, in under 6 minutes on a fresh machine
   run train_step_gpu 100 benchmarks/train_step.py --agents EDP-TD3,TD3+BC --num-seeds 32 \
@@ -42,16 +46,12 @@ if [ "$PART" = quick ]; then  # the headline figures only, in under 6 minutes on
     --out "$OUT/env_throughput_gpu_antmaze.json"
   run eval_throughput_gpu 100 benchmarks/eval_throughput.py --horizon 1000 --episodes 1000 \
     --sequential-steps 200 --repeats 1 --out "$OUT/eval_throughput_gpu.json"
-  XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
-    run train_step_gpu_cmdbuf 45 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
-    --out "$OUT/train_step_gpu_cmdbuf.json"
+  run_cmdbuf 45
 fi
 if [ "$PART" = tune ]; then  # under 5 minutes: the two levers for one EDP-TD3 run, and ant-maze large
   run train_step_gpu_unroll 90 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 --unroll 4,10 \
     --out "$OUT/train_step_gpu_unroll.json"
-  XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
-    run train_step_gpu_cmdbuf 45 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
-    --out "$OUT/train_step_gpu_cmdbuf.json"
+  run_cmdbuf 45
   run env_throughput_gpu_antmaze 120 benchmarks/env_throughput.py --envs ant_maze_large \
     --batch-sizes 16384 --steps 100 --seconds 2 --native-steps 500 \
     --out "$OUT/env_throughput_gpu_antmaze.json"

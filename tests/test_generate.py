@@ -381,7 +381,9 @@ def test_snapshots_to_evaluate_keeps_last_and_near_medium():
     log = [
         {"step": s, "eval/episode_reward": expert * f} for s, f in ((1, 0.02), (2, 0.4), (3, 1.0))
     ]
-    args = argparse.Namespace(env="hopper", eval_all=False, expert="last", expert_candidates=3)
+    args = argparse.Namespace(
+        env="hopper", eval_all=False, expert="last", expert_candidates=3, only_expert=False
+    )
     assert 30 < scores.normalized_score("hopper", expert * 0.4) < 65
     assert train_behaviour._snapshots_to_evaluate([1, 2, 3, 4], log, args) == {1, 3}
     assert train_behaviour._snapshots_to_evaluate([1, 2, 3], [], args) == {0, 1, 2}  # no scores
@@ -503,7 +505,7 @@ def test_committed_hopper_policies_meet_their_targets():
 
 def test_every_committed_policy_meets_its_target():
     """No committed expert or medium file misses its D4RL target: a run that fell short commits
-    only what met it (walker2d and halfcheetah have no expert yet)."""
+    only what met it (halfcheetah has no expert yet)."""
     from pathlib import Path
 
     root = Path(gen.__file__).parent / "policies"
@@ -518,4 +520,5 @@ def test_every_committed_policy_meets_its_target():
         if role == "medium":  # the replay buffer ends where this medium snapshot was taken
             replay = json.loads((root / f"{env}-replay.json").read_text())
             assert replay["medium_step"] == prov["step"]
-    assert {"hopper-expert", "hopper-medium", "walker2d-medium", "halfcheetah-medium"} <= set(found)
+    committed = {"hopper-expert", "hopper-medium", "walker2d-expert", "walker2d-medium"}
+    assert committed | {"halfcheetah-medium"} <= set(found)

@@ -21,8 +21,9 @@ and goes on with the rest from their last checkpoint.
 Algorithms are not grouped ("several algorithms of one shape", issue 6): what a program gains
 from more runs is `vmap` turning the same update into wider kernels (one EDP-TD3 run 2,270 it/s,
 32 vmapped 21,123 it/s in total on an H200). EDP-TD3/CRR/IQL and diffusion BC are different
-update functions: in one program they share no kernel and run one after another on the device's
-stream, so batching them buys nothing over running their groups in turn.
+update functions: in one program they share no kernel, and XLA issues a program's kernels on one
+stream, so we expect batching them to buy nothing over running their groups in turn (reasoned,
+not measured).
 
 One length per table: `Settings.steps` (default the paper's, 2M gym / 1M ant-maze steps, Table 3)
 applies to every cell. A summary of the same cell at a shorter length is extended (the run

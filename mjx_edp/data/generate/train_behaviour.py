@@ -83,11 +83,10 @@ def _snapshots_to_evaluate(steps: list[int], brax_log: list[dict], args) -> set[
     (expert) and those whose Brax evaluation (deterministic actions) is within 15 points of the
     medium range; all of them with `--eval-all`. Each evaluation needs 1000 sequential env steps,
     so evaluating every one of ~100 snapshots would cost more than the training itself."""
-    last = len(steps) - 1
     if args.eval_all:
         return set(range(len(steps)))
-    finalists = set(range(max(0, last + 1 - _finalists(args)), last + 1))
-    if getattr(args, "only_expert", False):
+    finalists = set(_finalist_indices(len(steps), args))
+    if args.only_expert:
         return finalists
     brax = {
         r["step"]: scores.normalized_score(args.env, r["eval/episode_reward"])
@@ -106,6 +105,11 @@ def _finalists(args) -> int:
     return args.expert_candidates if args.expert == "best" else 1
 
 
+def _finalist_indices(n: int, args) -> range:
+    """Indices of the snapshots that compete for expert, among `n`."""
+    return range(max(0, n - _finalists(args)), n)
+
+
 def pick_expert(rows: list[dict], args) -> int:
     """The expert snapshot: the last one, or with `--expert best` the highest sampled-action
     return among the last `--expert-candidates`. Why offer `best`: late in SAC training on
@@ -113,9 +117,8 @@ def pick_expert(rows: list[dict], args) -> int:
     is a coin toss between a converged policy and a dip; choosing among late snapshots by the
     behaviour policy's own evaluation is how a converged policy is found, and touches none of the
     offline-RL evaluation."""
-    last = len(rows) - 1
-    pool = [i for i in range(max(0, last + 1 - _finalists(args)), last + 1) if rows[i]["evaluated"]]
-    return max(pool, key=lambda i: rows[i]["return_mean"]) if pool else last
+    pool = [i for i in _finalist_indices(len(rows), args) if rows[i]["evaluated"]]
+    return max(pool, key=lambda i: rows[i]["return_mean"]) if pool else len(rows) - 1
 
 
 def _load_checkpoints(ckpt_dir: Path):
