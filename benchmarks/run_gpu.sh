@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU benchmark set, as run on one H100/H200 (results under ${OUT:-benchmarks/results}).
-#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|quick|tune|all]
+#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|quick|all]
 # `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
 # on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
 # `gen` is the 1M-transition generation benchmark plus grouped training (3 datasets x 3 seeds in
@@ -24,23 +24,19 @@ run_cmdbuf() {
     run train_step_gpu_cmdbuf "$1" benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
     --out "$OUT/train_step_gpu_cmdbuf.json"
 }
+# Training updates: train_step_gpu.json times all five agents for one run; train_step_gpu_seeds.json
+# EDP-TD3 and TD3+BC with 32 seeds vmapped, plus lax.scan unroll 4 (unroll 4 compiles ~3x longer;
+# on an H100 it ran at 0.88x, command buffers at 1.00x).
+train_steps() {  # train_steps LIMIT_ALL LIMIT_SEEDS
+  run train_step_gpu "$1" benchmarks/train_step.py --chunks 3 --out "$OUT/train_step_gpu.json"
+  run train_step_gpu_seeds "$2" benchmarks/train_step.py --agents EDP-TD3,TD3+BC --num-seeds 32 \
+    --chunks 3 --unroll 4 --out "$OUT/train_step_gpu_seeds.json"
+}
 if [ "$PART" = bench ] || [ "$PART" = all ]; then
-  run train_step_gpu 200 benchmarks/train_step.py --num-seeds 32 --chunks 3 --unroll 4,10 \
-    --out "$OUT/train_step_gpu.json"
+  train_steps 90 120
   run env_throughput_gpu_hopper 60 benchmarks/env_throughput.py --envs hopper \
-    --batch-sizes 16384,32768 --steps 100 --seconds 2 --native-steps 1000 \
+    --batch-sizes 16384 --steps 100 --seconds 2 --native-steps 1000 \
     --out "$OUT/env_throughput_gpu_hopper.json"
-  run env_throughput_gpu_antmaze 150 benchmarks/env_throughput.py --envs ant_maze_bare,ant_maze_large \
-    --batch-sizes 16384 --steps 100 --seconds 2 --native-steps 500 \
-    --out "$OUT/env_throughput_gpu_antmaze.json"
-  run eval_throughput_gpu 120 benchmarks/eval_throughput.py --horizon 1000 --episodes 100,1000 \
-    --out "$OUT/eval_throughput_gpu.json"
-  run_cmdbuf 50
-fi
-if [ "$PART" = quick ]; then  # the headline figures only, in under 6 minutes on a fresh machine
-  run train_step_gpu 100 benchmarks/train_step.py --agents EDP-TD3,TD3+BC --num-seeds 32 \
-    --chunks 3 --unroll 4,10 --out "$OUT/train_step_gpu.json"
-  # (hopper's figure is in `bench`; ant-maze large's compile alone took over 60 s on an H200)
   run env_throughput_gpu_antmaze 120 benchmarks/env_throughput.py --envs ant_maze_large \
     --batch-sizes 16384 --steps 100 --seconds 2 --native-steps 500 \
     --out "$OUT/env_throughput_gpu_antmaze.json"
@@ -48,13 +44,10 @@ if [ "$PART" = quick ]; then  # the headline figures only, in under 6 minutes on
     --sequential-steps 200 --repeats 1 --out "$OUT/eval_throughput_gpu.json"
   run_cmdbuf 45
 fi
-if [ "$PART" = tune ]; then  # under 5 minutes: the two levers for one EDP-TD3 run, and ant-maze large
-  run train_step_gpu_unroll 90 benchmarks/train_step.py --agents EDP-TD3 --chunks 3 --unroll 4,10 \
-    --out "$OUT/train_step_gpu_unroll.json"
-  run_cmdbuf 45
-  run env_throughput_gpu_antmaze 120 benchmarks/env_throughput.py --envs ant_maze_large \
-    --batch-sizes 16384 --steps 100 --seconds 2 --native-steps 500 \
-    --out "$OUT/env_throughput_gpu_antmaze.json"
+if [ "$PART" = quick ]; then  # the headline figures only, in under 5 minutes on a fresh machine
+  train_steps 100 100
+  run eval_throughput_gpu 100 benchmarks/eval_throughput.py --horizon 1000 --episodes 1000 \
+    --sequential-steps 200 --repeats 1 --out "$OUT/eval_throughput_gpu.json"
 fi
 if [ "$PART" = gen ] || [ "$PART" = all ]; then
   run generate_throughput_gpu 150 benchmarks/generate_throughput.py --transitions 1000000 \

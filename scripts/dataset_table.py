@@ -188,12 +188,16 @@ def render() -> str:
         ],
         "```",
         "",
-        "All of them in one 10-minute GPU job, each run stopped by its wall-clock budget right "
-        "after a snapshot (its provenance then records the steps trained and "
-        "`stopped_by_time_budget`): `OUT=/tmp/pol bash scripts/train_policies_gpu.sh 330 270`. "
+        "In 10-minute GPU jobs, each run stopped by its wall-clock budget right after a "
+        "snapshot (its provenance then records the steps trained and `stopped_by_time_budget`): "
+        "`OUT=/tmp/pol bash scripts/train_policies_gpu.sh 330 270`. "
         "`--expert best` makes the expert the best (sampled-action return) of the last 5 "
         "snapshots rather than the last one: late in training walker2d's snapshots swing by 20+ "
-        "normalized points from one to the next.",
+        "normalized points from one to the next. The ant-maze controller needs more PPO steps "
+        "than one job gives (one H100: 5.2M in 449 s, compile included), so it trains in "
+        "resumable segments, one per job: `OUT=/tmp/amz bash scripts/train_antmaze_gpu.sh 420` "
+        "continues from `training_state/antmaze-ppo.tar.gz` and writes the next state to commit "
+        "there (`train_antmaze --checkpoint-dir DIR [--resume]`).",
         "",
         "On CPU (slow, but it works: a policy whose `device` above says `cpu` was made this way; "
         "about 1.5 hours for hopper on 2 cores). Brax SAC with one update per environment step:",

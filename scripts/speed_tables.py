@@ -76,7 +76,35 @@ def train_table(r) -> list[str]:
         + ", ".join(f"{k} = {v:.2f}" for k, v in r["ratios"].items())
         + " (paper, on its GPU: EDP-TD3 / TD3+BC = 412/689 = 0.60).",
     ]
+    un = r.get("unroll")
+    if un:
+        base = un["it_per_s"]["1"]
+        out += [
+            "",
+            f"`lax.scan` unroll ({un['agent']}, one run; `--unroll`): "
+            + "; ".join(
+                f"unroll {k}: {v:,.0f} it/s ({v / base:.2f}x, compile {un['compile_s'][k]:.1f} s)"
+                for k, v in un["it_per_s"].items()
+            )
+            + ".",
+        ]
     return out
+
+
+def cmdbuf_table(r) -> list[str]:
+    """EDP-TD3 with XLA's command buffers extended to while loops (`run_gpu.sh`'s `run_cmdbuf`,
+    its own process), beside `train_step_{kind}.json`'s EDP-TD3 from the same machine."""
+    a = r["agents"]["EDP-TD3"]
+    base = _load(f"train_step_{r['platform']}.json")
+    line = (
+        f"EDP-TD3 with XLA command buffers over the scan's while loop "
+        f"(`XLA_FLAGS=--xla_gpu_enable_command_buffer=...,WHILE,CONDITIONAL`, {r['device_kind']}): "
+        f"{a['it_per_s']:,.0f} it/s"
+    )
+    if base and "EDP-TD3" in base["agents"] and base["device_kind"] == r["device_kind"]:
+        b = base["agents"]["EDP-TD3"]["it_per_s"]
+        line += f" vs {b:,.0f} it/s without them in the table above: {a['it_per_s'] / b:.2f}x"
+    return [line + "."]
 
 
 def _termination_note(r) -> str:
@@ -158,6 +186,9 @@ TABLES = (
     ("env_throughput_{}_hopper.json", env_table),
     ("env_throughput_{}_antmaze.json", env_table),
     ("train_step_{}.json", train_table),
+    ("train_step_{}_seeds.json", train_table),
+    ("train_step_{}_cmdbuf.json", cmdbuf_table),
+    ("train_step_{}_h200.json", train_table),
     ("eval_throughput_{}.json", eval_table),
     ("generate_throughput_{}.json", gen_table),
     ("grouped_training_{}.json", group_table),

@@ -4,10 +4,10 @@
 # costs each far less than running them one after another).
 #   OUT=/some/dir bash scripts/train_policies_gpu.sh [SAC_SECONDS] [PPO_SECONDS] [RUNS]
 # RUNS (default "hopper walker2d halfcheetah antmaze") picks which policies to train.
-# SUCCESS_MAZES (env, default "umaze medium large"): where the ant-maze controller's success rate
-# is measured at the end; set it empty to leave that to the CPU afterwards
-# (`python -m mjx_edp.data.generate.antmaze_success MAZE --backend c --record`), since compiling
-# the large maze on the GPU takes minutes of a 10-minute job.
+# `antmaze` trains one more segment of the resumable controller run (scripts/train_antmaze_gpu.sh:
+# its files land in $OUT/antmaze/; its success rates are measured on the CPU afterwards).
+# Session 5 measured the cost of sharing: on one H100, halfcheetah's SAC made 310k steps in 336 s
+# beside the ant's PPO (5.2M steps in 449 s) - far from the ~1.5M steps its expert needs.
 # Writes $OUT/policies.tar.gz (mjx_edp/data/generate/policies/ layout) and one log per run.
 # Unpack with `tar -xzf policies.tar.gz -C mjx_edp/data/generate/policies`, commit, then run
 # `python scripts/dataset_table.py`. Each script records in its provenance the steps it trained
@@ -17,17 +17,14 @@ OUT=${OUT:-/tmp/policies_out}
 SAC_SECONDS=${1:-330}
 PPO_SECONDS=${2:-270}
 RUNS=${3:-hopper walker2d halfcheetah antmaze}
-SUCCESS_MAZES=${SUCCESS_MAZES-umaze medium large}
 declare -A STEPS=([hopper]=3000000 [walker2d]=5000000 [halfcheetah]=5000000)
 POL=$(mktemp -d)
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=0.2
 nvidia-smi -L || true
 for run in $RUNS; do
-  if [ "$run" = antmaze ]; then
-    python3 -m mjx_edp.data.generate.train_antmaze --steps 200000000 --evals 40 \
-      --time-budget "$PPO_SECONDS" --success-episodes 100 --success-mazes $SUCCESS_MAZES --out "$POL" 2>&1 \
-      | grep --line-buffered -v warp > "$OUT/antmaze.log" &
+  if [ "$run" = antmaze ]; then  # one resumable segment (scripts/train_antmaze_gpu.sh)
+    OUT="$OUT/antmaze" bash scripts/train_antmaze_gpu.sh "$PPO_SECONDS" > /dev/null 2>&1 &
   else
     python3 -m mjx_edp.data.generate.train_behaviour "$run" --steps "${STEPS[$run]}" \
       --snapshots 100 --expert best --time-budget "$SAC_SECONDS" --out "$POL" 2>&1 \

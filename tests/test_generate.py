@@ -522,3 +522,32 @@ def test_every_committed_policy_meets_its_target():
             assert replay["medium_step"] == prov["step"]
     committed = {"hopper-expert", "hopper-medium", "walker2d-expert", "walker2d-medium"}
     assert committed | {"halfcheetah-medium"} <= set(found)
+
+
+@pytest.mark.slow
+def test_train_antmaze_resumes_in_segments(tmp_path, capsys):
+    """Two commands, one run: the second restores the first's last PPO checkpoint, steps add up,
+    and a checkpoint dir is never started over or resumed from nothing."""
+    from mjx_edp.data.generate import train_antmaze
+
+    ckpt = tmp_path / "ckpt"
+    argv = ["--steps", "2000", "--out", str(tmp_path), "--num-envs", "8", "--batch-size", "8"]
+    argv += ["--num-minibatches", "2", "--unroll-length", "10", "--evals", "2"]
+    argv += ["--brax-eval-envs", "2", "--episode-length", "50", "--success-mazes"]
+    argv += ["--checkpoint-dir", str(ckpt)]
+    with pytest.raises(SystemExit, match="holds no finished segment"):
+        train_antmaze.main(argv + ["--resume"])
+    assert train_antmaze.main(argv) == 0
+    first = json.loads((tmp_path / "antmaze-controller.json").read_text())
+    with pytest.raises(SystemExit, match="already holds a run's segments"):
+        train_antmaze.main(argv)
+    assert train_antmaze.main(argv + ["--resume"]) == 0
+    assert "resuming from" in capsys.readouterr().out
+    prov = json.loads((tmp_path / "antmaze-controller.json").read_text())
+    segs = prov["segments"]
+    assert [s["dir"] for s in segs] == ["segment-00", "segment-01"]
+    assert [s["seed"] for s in segs] == [0, 1]
+    assert prov["steps"] == sum(s["steps"] for s in segs) == 2 * first["steps"] > 0
+    steps = [row["step"] for row in prov["brax_eval"]]
+    assert steps == sorted(steps) and steps[-1] == prov["steps"]  # one cumulative axis
+    assert train_antmaze.latest_checkpoint(ckpt).parent.name == "segment-01"

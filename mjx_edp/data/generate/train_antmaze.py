@@ -12,6 +12,15 @@ ahead, so reaching nearby points in any direction is all it needs. Network: D4RL
 shape (2 x 256 ReLU, tanh-Gaussian) so it is stored in the same format as the locomotion
 policies (`policy.py`); the value net is 2 x 256 too. At the end the success rate of the noisy
 collection policy in every maze is measured (`antmaze_success`) and stored in the sidecar.
+
+Training in segments (`--checkpoint-dir DIR`, then `--resume`): a controller needs more PPO steps
+than one 10-minute GPU command gives, so each command trains one segment under `--time-budget`
+and Brax saves (normalizer, policy, value) after every evaluation in `DIR/segment-KK/STEP`; the
+next command restores the latest of them (`restore_checkpoint_path`) and goes on. Adam's moments
+restart with each segment (Brax saves no optimizer state), which PPO, on-policy and without a
+replay buffer, shrugs off. `DIR/segments.json` records each segment's steps, seed (the run's seed
++ K, so segments do not replay one another's noise), seconds and device; the provenance's `steps`
+is their sum and its Brax evaluation log is on that cumulative step axis.
 """
 
 from __future__ import annotations
@@ -29,6 +38,42 @@ import jax
 
 from mjx_edp.data.generate import antmaze, budget, policy
 from mjx_edp.data.generate.train_behaviour import check_conversion
+
+SEGMENTS = "segments.json"
+
+
+def _segments(ckpt_dir: Path | None) -> list[dict[str, Any]]:
+    if ckpt_dir is None or not (ckpt_dir / SEGMENTS).exists():
+        return []
+    return json.loads((ckpt_dir / SEGMENTS).read_text())
+
+
+def latest_checkpoint(ckpt_dir: Path) -> Path:
+    """The last Brax checkpoint of the last recorded segment in a `--checkpoint-dir`."""
+    segments = _segments(ckpt_dir)
+    if not segments:
+        raise SystemExit(
+            f"error: {ckpt_dir} holds no finished segment ({SEGMENTS} missing): nothing to "
+            "resume; start the run without --resume"
+        )
+    seg_dir = ckpt_dir / segments[-1]["dir"]
+    steps = sorted(p for p in seg_dir.glob("*") if p.name.isdigit())
+    if not steps:
+        raise SystemExit(f"error: {seg_dir} holds no Brax checkpoint: cannot resume")
+    return steps[-1]
+
+
+def _check_checkpoint_dir(args: argparse.Namespace) -> None:
+    """Never start over a run's checkpoints, and never resume from nothing."""
+    if args.resume and args.checkpoint_dir is None:
+        raise SystemExit("error: --resume needs the run's --checkpoint-dir")
+    if args.checkpoint_dir and not args.resume and _segments(Path(args.checkpoint_dir)):
+        raise SystemExit(
+            f"error: {args.checkpoint_dir} already holds a run's segments: pass --resume to "
+            "continue it, or choose another --checkpoint-dir"
+        )
+    if args.resume:
+        latest_checkpoint(Path(args.checkpoint_dir))
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
@@ -65,6 +110,18 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         reward_scaling=0.1,
         seed=args.seed,
     )
+    ckpt_dir = Path(args.checkpoint_dir) if args.checkpoint_dir else None
+    segments = _segments(ckpt_dir)
+    steps_before = sum(seg["steps"] for seg in segments)
+    extra = {}
+    if ckpt_dir is not None:
+        seg_name = f"segment-{len(segments):02d}"
+        hyper["seed"] = args.seed + len(segments)
+        extra["save_checkpoint_path"] = str((ckpt_dir / seg_name).resolve())
+        if args.resume:
+            restored = latest_checkpoint(ckpt_dir)
+            extra["restore_checkpoint_path"] = str(restored.resolve())
+            print(f"[ppo] resuming from {restored} ({steps_before} steps so far)", flush=True)
     snapshots: list[tuple[int, Any]] = []
     log: list[dict[str, float]] = []
 
@@ -72,10 +129,12 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         snapshots.append((int(step), make_policy, params))
 
     def progress(step, metrics):
-        row = {"step": int(step), **{k: float(v) for k, v in metrics.items() if "eval/" in k}}
+        row = {"step": steps_before + int(step)}
+        row.update({k: float(v) for k, v in metrics.items() if "eval/" in k})
         log.append(row)
         print(
-            f"[ppo] step {step}: eval/episode_reward {row.get('eval/episode_reward')}", flush=True
+            f"[ppo] step {row['step']}: eval/episode_reward {row.get('eval/episode_reward')}",
+            flush=True,
         )
 
     t0 = time.time()
@@ -87,12 +146,27 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             policy_params_fn=keep,
             progress_fn=budget.with_budget(progress, args.time_budget),
             **hyper,
+            **extra,
         )
     except budget.BudgetSpent as stop:
         print(f"[ppo] {stop}: keeping the last snapshot", flush=True)
         stopped = True
     seconds = time.time() - t0
-    step, make_policy, (norm, pol, _value) = snapshots[-1]
+    seg_steps, make_policy, (norm, pol, _value) = snapshots[-1]
+    step = steps_before + seg_steps
+    if ckpt_dir is not None:
+        segments.append(
+            {
+                "dir": seg_name,
+                "steps": seg_steps,
+                "seed": hyper["seed"],
+                "seconds": round(seconds, 1),
+                "device": device_name(),
+                "stopped_by_time_budget": stopped,
+                "brax_eval": log,
+            }
+        )
+        (ckpt_dir / SEGMENTS).write_text(json.dumps(segments, indent=1))
     ours = policy.from_brax(norm, pol, normalize_observations=True)
     err = check_conversion(make_policy, (norm, pol), ours, antmaze.CONTROLLER_INPUT_DIM)
     params = {k: jax.numpy.asarray(v) for k, v in ours.items()}
@@ -113,11 +187,13 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "stopped_by_time_budget": stopped,
         "device": device_name(),
         "hyperparameters": {k: v for k, v in hyper.items()},
-        "train_seconds": round(seconds, 1),
+        # this command's seconds plus the earlier segments' (none without --checkpoint-dir)
+        "train_seconds": round(seconds + sum(seg["seconds"] for seg in segments[:-1]), 1),
+        "segments": segments,
         "conversion_error": err,
         "success_rate": success,
         "success_episodes": args.success_episodes,
-        "brax_eval": log,
+        "brax_eval": [row for seg in segments for row in seg["brax_eval"]] if segments else log,
     }
     out = Path(args.out) / f"{CONTROLLER_STEM}.npz"
     policy.save_policy(out, ours, prov)
@@ -141,6 +217,16 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--success-episodes", type=int, default=200)
     p.add_argument("--backend", choices=["mjx", "c"], default=None)
     p.add_argument(
+        "--checkpoint-dir",
+        default=None,
+        help="keep Brax's PPO checkpoints here, one segment-KK/ per command, for --resume",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --checkpoint-dir from its latest checkpoint (--steps more)",
+    )
+    p.add_argument(
         "--time-budget",
         type=float,
         default=None,
@@ -151,6 +237,7 @@ def parse(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> int:
     args = parse(argv)
+    _check_checkpoint_dir(args)
     if jax.default_backend() == "cpu":
         print(
             "note: training on CPU; the real controller is GPU work. On a GPU run:\n  "
