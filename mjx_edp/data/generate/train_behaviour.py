@@ -299,7 +299,14 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--grad-updates-per-step", type=int, default=64)
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--min-replay", type=int, default=10_000)
-    p.add_argument("--max-replay", type=int, default=1_000_000)
+    p.add_argument(
+        "--max-replay",
+        type=int,
+        default=None,
+        help="replay buffer size (default: --steps, so it never fills). Why: once full, Brax's "
+        "queue rolls the whole buffer on every insert; halfcheetah's CPU run fell from ~215 to "
+        "~110 env-steps/s past 1M steps with a 1M buffer",
+    )
     p.add_argument("--brax-eval-envs", type=int, default=16)
     p.add_argument("--eval-steps", type=int, default=50_000, help="env steps per snapshot eval")
     p.add_argument("--eval-envs", type=int, default=50)
