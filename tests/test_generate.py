@@ -505,7 +505,7 @@ def test_committed_hopper_policies_meet_their_targets():
 
 def test_every_committed_policy_meets_its_target():
     """No committed expert or medium file misses its D4RL target: a run that fell short commits
-    only what met it (halfcheetah has no expert yet)."""
+    only what met it, and every locomotion env has both."""
     from pathlib import Path
 
     root = Path(gen.__file__).parent / "policies"
@@ -520,8 +520,9 @@ def test_every_committed_policy_meets_its_target():
         if role == "medium":  # the replay buffer ends where this medium snapshot was taken
             replay = json.loads((root / f"{env}-replay.json").read_text())
             assert replay["medium_step"] == prov["step"]
-    committed = {"hopper-expert", "hopper-medium", "walker2d-expert", "walker2d-medium"}
-    assert committed | {"halfcheetah-medium"} <= set(found)
+    envs = ("hopper", "walker2d", "halfcheetah")
+    committed = {f"{env}-{role}" for env in envs for role in ("expert", "medium")}
+    assert committed <= set(found)
 
 
 @pytest.mark.slow
