@@ -27,7 +27,9 @@ if [ -f "$STATE" ]; then
 fi
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=0.5
 nvidia-smi -L || true
-python3 -m mjx_edp.data.generate.train_antmaze --steps 1000000000 --evals 400 \
+# the hard limit leaves time to pack the state even if one PPO epoch overruns the budget; a
+# killed segment still resumes from its last checkpoint (segments.json is kept current)
+timeout $((BUDGET + 120)) python3 -m mjx_edp.data.generate.train_antmaze --steps 1000000000 --evals 400 \
   --time-budget "$BUDGET" --success-mazes --checkpoint-dir "$CKPT" "${RESUME[@]}" --out "$POL" ${EXTRA:-} 2>&1 \
   | grep --line-buffered -v warp | tee "$OUT/antmaze.log"
 # keep only what --resume reads: segments.json and the last segment's last checkpoint

@@ -526,10 +526,11 @@ def test_every_committed_policy_meets_its_target():
 
 
 @pytest.mark.slow
-def test_train_antmaze_resumes_in_segments(tmp_path, capsys):
-    """Two commands, one run: the second restores the first's last PPO checkpoint, steps add up,
-    and a checkpoint dir is never started over or resumed from nothing."""
-    from mjx_edp.data.generate import train_antmaze
+def test_train_antmaze_resumes_in_segments(tmp_path, capsys, monkeypatch):
+    """Two commands, one run: the first is killed after its first checkpoint, the second
+    restores that checkpoint and goes on; steps add up; a checkpoint dir is never started over or
+    resumed from nothing."""
+    from mjx_edp.data.generate import budget, train_antmaze
 
     ckpt = tmp_path / "ckpt"
     argv = ["--steps", "2000", "--out", str(tmp_path), "--num-envs", "8", "--batch-size", "8"]
@@ -538,8 +539,20 @@ def test_train_antmaze_resumes_in_segments(tmp_path, capsys):
     argv += ["--checkpoint-dir", str(ckpt)]
     with pytest.raises(SystemExit, match="holds no finished segment"):
         train_antmaze.main(argv + ["--resume"])
-    assert train_antmaze.main(argv) == 0
-    first = json.loads((tmp_path / "antmaze-controller.json").read_text())
+
+    def killed_after_first_checkpoint(progress, seconds):
+        def wrapped(step, metrics):
+            progress(step, metrics)
+            if int(step) > 0:
+                raise RuntimeError("killed")
+
+        return wrapped
+
+    with monkeypatch.context() as m:
+        m.setattr(budget, "with_budget", killed_after_first_checkpoint)
+        with pytest.raises(RuntimeError, match="killed"):
+            train_antmaze.main(argv)
+    assert not (tmp_path / "antmaze-controller.json").exists()  # the command died
     with pytest.raises(SystemExit, match="already holds a run's segments"):
         train_antmaze.main(argv)
     assert train_antmaze.main(argv + ["--resume"]) == 0
@@ -548,7 +561,8 @@ def test_train_antmaze_resumes_in_segments(tmp_path, capsys):
     segs = prov["segments"]
     assert [s["dir"] for s in segs] == ["segment-00", "segment-01"]
     assert [s["seed"] for s in segs] == [0, 1]
-    assert prov["steps"] == sum(s["steps"] for s in segs) == 2 * first["steps"] > 0
+    assert segs[0]["steps"] > 0 and prov["steps"] == sum(s["steps"] for s in segs)
     steps = [row["step"] for row in prov["brax_eval"]]
     assert steps == sorted(steps) and steps[-1] == prov["steps"]  # one cumulative axis
-    assert train_antmaze.latest_checkpoint(ckpt).parent.name == "segment-01"
+    last = train_antmaze.latest_checkpoint(ckpt)
+    assert last.parent.name == "segment-01" and int(last.name) == segs[-1]["steps"]

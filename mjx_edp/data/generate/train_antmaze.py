@@ -49,18 +49,17 @@ def _segments(ckpt_dir: Path | None) -> list[dict[str, Any]]:
 
 
 def latest_checkpoint(ckpt_dir: Path) -> Path:
-    """The last Brax checkpoint of the last recorded segment in a `--checkpoint-dir`."""
+    """The checkpoint that `segments.json` last recorded in a `--checkpoint-dir`."""
     segments = _segments(ckpt_dir)
     if not segments:
         raise SystemExit(
             f"error: {ckpt_dir} holds no finished segment ({SEGMENTS} missing): nothing to "
             "resume; start the run without --resume"
         )
-    seg_dir = ckpt_dir / segments[-1]["dir"]
-    steps = sorted(p for p in seg_dir.glob("*") if p.name.isdigit())
-    if not steps:
-        raise SystemExit(f"error: {seg_dir} holds no Brax checkpoint: cannot resume")
-    return steps[-1]
+    last = ckpt_dir / segments[-1]["dir"] / f"{segments[-1]['steps']:012d}"  # Brax's naming
+    if not last.is_dir():
+        raise SystemExit(f"error: {last} (the last recorded checkpoint) is missing: cannot resume")
+    return last
 
 
 def _check_checkpoint_dir(args: argparse.Namespace) -> None:
@@ -128,17 +127,34 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     def keep(step, make_policy, params):
         snapshots.append((int(step), make_policy, params))
 
+    t0 = time.time()
+    stopped = False
+
+    def record(seg_steps: int) -> None:
+        """This segment's entry in segments.json, rewritten after every Brax checkpoint, so a
+        command killed mid-segment still resumes from its last checkpoint."""
+        entry = {
+            "dir": seg_name,
+            "steps": seg_steps,
+            "seed": hyper["seed"],
+            "seconds": round(time.time() - t0, 1),
+            "device": device_name(),
+            "stopped_by_time_budget": stopped,
+            "brax_eval": log,
+        }
+        (ckpt_dir / SEGMENTS).write_text(json.dumps(segments + [entry], indent=1))
+
     def progress(step, metrics):
         row = {"step": steps_before + int(step)}
         row.update({k: float(v) for k, v in metrics.items() if "eval/" in k})
         log.append(row)
+        if ckpt_dir is not None and int(step) > 0:  # Brax saved this step's checkpoint first
+            record(int(step))
         print(
             f"[ppo] step {row['step']}: eval/episode_reward {row.get('eval/episode_reward')}",
             flush=True,
         )
 
-    t0 = time.time()
-    stopped = False
     try:
         brax_adapter.ppo_train(
             env,
@@ -155,18 +171,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     seg_steps, make_policy, (norm, pol, _value) = snapshots[-1]
     step = steps_before + seg_steps
     if ckpt_dir is not None:
-        segments.append(
-            {
-                "dir": seg_name,
-                "steps": seg_steps,
-                "seed": hyper["seed"],
-                "seconds": round(seconds, 1),
-                "device": device_name(),
-                "stopped_by_time_budget": stopped,
-                "brax_eval": log,
-            }
-        )
-        (ckpt_dir / SEGMENTS).write_text(json.dumps(segments, indent=1))
+        record(seg_steps)
+        segments = _segments(ckpt_dir)
     ours = policy.from_brax(norm, pol, normalize_observations=True)
     err = check_conversion(make_policy, (norm, pol), ours, antmaze.CONTROLLER_INPUT_DIM)
     params = {k: jax.numpy.asarray(v) for k, v in ours.items()}
