@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Run cells of the results tables (issue 6) on one fresh GPU machine inside one 10-minute command.
+#   OUT=/some/dir bash scripts/results_gpu.sh TABLE SECONDS STEPS [ONLY...]
+# e.g.  OUT=$OUT bash scripts/results_gpu.sh locomotion 420 100000 hopper-medium hopper-medium-replay hopper-medium-expert
+# 1. generates the datasets the selected cells need with MuJoCo C physics (`--backend c`, on the
+#    machine's CPU cores while the GPU idles), so they are the very datasets of docs/datasets.md
+#    (generation is deterministic per seed and backend; their `info` lines are logged to check);
+# 2. runs `python -m mjx_edp.experiments run TABLE --steps STEPS --time-budget SECONDS` (datasets
+#    of one env and algorithm in one program: the runner's default on a GPU);
+# 3. writes $OUT/metrics.tar.gz (results/metrics/: every finished cell's summary - untar it in the
+#    repository root and commit) and $OUT/results.log. A cell the budget cut is lost with the
+#    machine (its checkpoints are too large to bring back): size ONLY to what fits.
+# EXTRA (env) adds runner options (a CPU smoke test: EXTRA="--eval-every 100 --episodes 2 --seeds 2
+# --set train.chunk=50 --metrics /tmp/m"); METRICS (env) is where the summaries are (results/metrics).
+# STEPS is the one length of every cell of a table (issue 6): keep it what results/metrics holds.
+set -u
+TABLE=$1
+BUDGET=$2
+STEPS=$3
+shift 3
+ONLY=("$@")
+OUT=${OUT:-/tmp/results_out}
+mkdir -p "$OUT"
+export PYTHONUNBUFFERED=1
+nvidia-smi -L || true
+log() { grep --line-buffered -v warp | tee -a "$OUT/results.log"; }
+T0=$(date +%s)
+# the datasets the plan needs (the runner's dry run names them)
+ONLY_ARGS=()
+[ ${#ONLY[@]} -gt 0 ] && ONLY_ARGS=(--only "${ONLY[@]}")
+DATASETS=$(python3 -c '
+import sys
+from mjx_edp.experiments.tables import select
+print(" ".join(sorted({c.dataset for c in select(sys.argv[1], sys.argv[2:])})))
+' "$TABLE" "${ONLY[@]}")
+echo "datasets: $DATASETS" | log
+for d in $DATASETS; do
+  python3 -m mjx_edp.data generate "$d" --backend c 2>&1 | tail -n 2 | log
+  python3 -m mjx_edp.data info "$d" 2>&1 | tail -n 1 | log
+done
+echo "datasets ready after $(($(date +%s) - T0)) s" | log
+LEFT=$((BUDGET - ($(date +%s) - T0)))
+python3 -m mjx_edp.experiments run "$TABLE" --steps "$STEPS" "${ONLY_ARGS[@]}" \
+  --time-budget "$LEFT" --no-progress ${EXTRA:-} 2>&1 | log
+echo "runner exit ${PIPESTATUS[0]} after $(($(date +%s) - T0)) s" | log
+tar -czf "$OUT/metrics.tar.gz" "${METRICS:-results/metrics}"
+ls -la "$OUT"
