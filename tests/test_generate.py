@@ -525,6 +525,15 @@ def test_every_committed_policy_meets_its_target():
     assert committed <= set(found)
 
 
+def test_train_antmaze_export_needs_a_recorded_run(tmp_path):
+    from mjx_edp.data.generate import train_antmaze
+
+    with pytest.raises(SystemExit):  # argparse: --export needs --checkpoint-dir
+        train_antmaze.main(["--export"])
+    with pytest.raises(SystemExit, match="holds no finished segment"):
+        train_antmaze.main(["--export", "--checkpoint-dir", str(tmp_path)])
+
+
 @pytest.mark.slow
 def test_train_antmaze_resumes_in_segments(tmp_path, capsys, monkeypatch):
     """Two commands, one run: the first is killed after its first checkpoint, the second
@@ -566,3 +575,12 @@ def test_train_antmaze_resumes_in_segments(tmp_path, capsys, monkeypatch):
     assert steps == sorted(steps) and steps[-1] == prov["steps"]  # one cumulative axis
     last = train_antmaze.latest_checkpoint(ckpt)
     assert last.parent.name == "segment-01" and int(last.name) == segs[-1]["steps"]
+    # --export rebuilds the same controller from the checkpoint alone (no training)
+    out = tmp_path / "exported"
+    cli = ["--export", "--checkpoint-dir", str(ckpt), "--out", str(out), "--success-mazes"]
+    assert train_antmaze.main(cli) == 0
+    exported, exp_prov = policy.load_policy(out / "antmaze-controller.npz")
+    trained, _ = policy.load_policy(tmp_path / "antmaze-controller.npz")
+    assert exp_prov["steps"] == prov["steps"] and exp_prov["exported_from"] == str(last)
+    for k in trained:
+        np.testing.assert_array_equal(np.asarray(exported[k]), np.asarray(trained[k]))

@@ -75,24 +75,20 @@ def _check_checkpoint_dir(args: argparse.Namespace) -> None:
         latest_checkpoint(Path(args.checkpoint_dir))
 
 
-def train(args: argparse.Namespace) -> dict[str, Any]:
+def _network_factory():
     from brax.training.agents.ppo import networks as ppo_networks
     from flax import linen
 
-    from mjx_edp.data.generate import CONTROLLER_STEM, antmaze_success, default_backend, device_name
-    from mjx_edp.envs import brax_adapter
-
-    brax_adapter.install_jax_compat()
-    backend = args.backend or default_backend()
-    config = antmaze.GoalReachConfig(episode_length=args.episode_length, backend=backend)
-    env = antmaze.GoalReachEnv(config)
-    factory = functools.partial(
+    return functools.partial(
         ppo_networks.make_ppo_networks,
         policy_hidden_layer_sizes=(256, 256),
         value_hidden_layer_sizes=(256, 256),
         activation=linen.relu,
     )
-    hyper = dict(
+
+
+def _hyperparameters(args: argparse.Namespace) -> dict[str, Any]:
+    return dict(
         num_timesteps=args.steps,
         episode_length=args.episode_length,
         num_envs=args.num_envs,
@@ -109,6 +105,17 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         reward_scaling=0.1,
         seed=args.seed,
     )
+
+
+def train(args: argparse.Namespace) -> dict[str, Any]:
+    from mjx_edp.data.generate import default_backend, device_name
+    from mjx_edp.envs import brax_adapter
+
+    brax_adapter.install_jax_compat()
+    backend = args.backend or default_backend()
+    config = antmaze.GoalReachConfig(episode_length=args.episode_length, backend=backend)
+    env = antmaze.GoalReachEnv(config)
+    hyper = _hyperparameters(args)
     ckpt_dir = Path(args.checkpoint_dir) if args.checkpoint_dir else None
     segments = _segments(ckpt_dir)
     steps_before = sum(seg["steps"] for seg in segments)
@@ -158,7 +165,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     try:
         brax_adapter.ppo_train(
             env,
-            network_factory=factory,
+            network_factory=_network_factory(),
             policy_params_fn=keep,
             progress_fn=budget.with_budget(progress, args.time_budget),
             **hyper,
@@ -169,37 +176,87 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         stopped = True
     seconds = time.time() - t0
     seg_steps, make_policy, (norm, pol, _value) = snapshots[-1]
-    step = steps_before + seg_steps
     if ckpt_dir is not None:
         record(seg_steps)
         segments = _segments(ckpt_dir)
+    run = {
+        "steps": steps_before + seg_steps,
+        "requested_steps": args.steps,
+        "stopped_by_time_budget": stopped,
+        "device": device_name(),
+        "hyperparameters": hyper,
+        # this command's seconds plus the earlier segments' (none without --checkpoint-dir)
+        "train_seconds": round(seconds + sum(seg["seconds"] for seg in segments[:-1]), 1),
+        "segments": segments,
+        "brax_eval": [row for seg in segments for row in seg["brax_eval"]] if segments else log,
+    }
+    return write_controller(args, make_policy, norm, pol, config, run)
+
+
+def export(args: argparse.Namespace) -> dict[str, Any]:
+    """The controller of a `--checkpoint-dir` run's last recorded checkpoint, without training:
+    to check a run that is still going, or to finish one whose command was killed."""
+    from brax.training import checkpoint as brax_checkpoint
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    from mjx_edp.data.generate import default_backend
+
+    ckpt_dir = Path(args.checkpoint_dir)
+    last = latest_checkpoint(ckpt_dir)
+    segments = _segments(ckpt_dir)
+    norm, pol, _value = brax_checkpoint.load(str(last.resolve()))[:3]
+    from brax.training.acme import running_statistics
+
+    network = _network_factory()(
+        antmaze.CONTROLLER_INPUT_DIM,
+        antmaze.GoalReachEnv(antmaze.GoalReachConfig(backend="c")).action_size,
+        preprocess_observations_fn=running_statistics.normalize,
+    )
+    make_policy = ppo_networks.make_inference_fn(network)
+    backend = args.backend or default_backend()
+    config = antmaze.GoalReachConfig(episode_length=args.episode_length, backend=backend)
+    hyper = _hyperparameters(args)
+    hyper["seed"] = segments[-1]["seed"]
+    run = {
+        "steps": sum(seg["steps"] for seg in segments),
+        "requested_steps": None,
+        "stopped_by_time_budget": segments[-1]["stopped_by_time_budget"],
+        "device": segments[-1]["device"],
+        "hyperparameters": hyper,
+        "train_seconds": round(sum(seg["seconds"] for seg in segments), 1),
+        "segments": segments,
+        "exported_from": str(last),
+        "brax_eval": [row for seg in segments for row in seg["brax_eval"]],
+    }
+    print(f"[export] {last}: {run['steps']} steps", flush=True)
+    return write_controller(args, make_policy, norm, pol, config, run)
+
+
+def write_controller(args, make_policy, norm, pol, config, run: dict[str, Any]) -> dict[str, Any]:
+    """Convert Brax's policy to ours, check it, measure its success in the mazes, save it."""
+    from mjx_edp.data.generate import CONTROLLER_STEM, antmaze_success
+
     ours = policy.from_brax(norm, pol, normalize_observations=True)
     err = check_conversion(make_policy, (norm, pol), ours, antmaze.CONTROLLER_INPUT_DIM)
     params = {k: jax.numpy.asarray(v) for k, v in ours.items()}
     success = {}
     for maze in args.success_mazes:
         success[maze] = antmaze_success.measure(
-            maze, params, episodes=args.success_episodes, backend=backend, seed=args.seed
+            maze, params, episodes=args.success_episodes, backend=config.backend, seed=args.seed
         )
         print(f"[success] {maze}: {success[maze]:.3f}", flush=True)
+    brax_eval = run.pop("brax_eval")
     prov = {
         "script": "mjx_edp.data.generate.train_antmaze",
         "algorithm": "brax PPO (mjx_edp.envs.brax_adapter.ppo_train)",
         "env": "antmaze.GoalReachEnv",
         "env_config": json.dumps(dataclasses.asdict(config)),
         "seed": args.seed,
-        "steps": step,
-        "requested_steps": args.steps,
-        "stopped_by_time_budget": stopped,
-        "device": device_name(),
-        "hyperparameters": {k: v for k, v in hyper.items()},
-        # this command's seconds plus the earlier segments' (none without --checkpoint-dir)
-        "train_seconds": round(seconds + sum(seg["seconds"] for seg in segments[:-1]), 1),
-        "segments": segments,
+        **run,
         "conversion_error": err,
         "success_rate": success,
         "success_episodes": args.success_episodes,
-        "brax_eval": [row for seg in segments for row in seg["brax_eval"]] if segments else log,
+        "brax_eval": brax_eval,
     }
     out = Path(args.out) / f"{CONTROLLER_STEM}.npz"
     policy.save_policy(out, ours, prov)
@@ -208,7 +265,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
 def parse(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m mjx_edp.data.generate.train_antmaze")
-    p.add_argument("--steps", type=int, required=True)
+    p.add_argument("--steps", type=int, default=None, help="PPO steps (required unless --export)")
     p.add_argument("--out", default="mjx_edp/data/generate/policies")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--episode-length", type=int, default=500)
@@ -238,11 +295,27 @@ def parse(argv=None) -> argparse.Namespace:
         default=None,
         help="stop PPO after this many seconds (at the next eval) and keep the last snapshot",
     )
-    return p.parse_args(argv)
+    p.add_argument(
+        "--export",
+        action="store_true",
+        help="no training: write the controller of --checkpoint-dir's last recorded checkpoint "
+        "(and measure --success-mazes)",
+    )
+    args = p.parse_args(argv)
+    if args.export and args.checkpoint_dir is None:
+        p.error("--export needs the run's --checkpoint-dir")
+    if not args.export and args.steps is None:
+        p.error("--steps is required (unless --export)")
+    return args
 
 
 def main(argv=None) -> int:
     args = parse(argv)
+    if args.export:
+        latest_checkpoint(Path(args.checkpoint_dir))
+        prov = export(args)
+        print(json.dumps({"steps": prov["steps"], "success_rate": prov["success_rate"]}))
+        return _verdict(prov)
     _check_checkpoint_dir(args)
     if jax.default_backend() == "cpu":
         print(
@@ -252,6 +325,12 @@ def main(argv=None) -> int:
         )
     prov = train(args)
     print(json.dumps({"steps": prov["steps"], "success_rate": prov["success_rate"]}))
+    _verdict(prov)
+    return 0
+
+
+def _verdict(prov: dict[str, Any]) -> int:
+    """Print whether the >= 80% per-maze target is met; 1 when measured and missed."""
     low = {m: r for m, r in prov["success_rate"].items() if r < 0.8}
     if not prov["success_rate"]:
         print(
@@ -259,7 +338,7 @@ def main(argv=None) -> int:
         )
     else:
         print("TARGET MISSED (< 80%): " + json.dumps(low) if low else "target met: >= 80% per maze")
-    return 0
+    return 1 if low else 0
 
 
 if __name__ == "__main__":
