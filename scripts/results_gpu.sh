@@ -34,8 +34,11 @@ from mjx_edp.experiments.tables import select
 print(" ".join(sorted({c.dataset for c in select(sys.argv[1], sys.argv[2:])})))
 ' "$TABLE" "${ONLY[@]}")
 echo "datasets: $DATASETS" | log
-for d in $DATASETS; do
-  python3 -m mjx_edp.data generate "$d" --backend c 2>&1 | tail -n 2 | log
+for d in $DATASETS; do  # a warm machine keeps its cache from the last call
+  if ! python3 -c 'import sys; from mjx_edp.data import registry; registry.locate(sys.argv[1])' \
+    "$d" 2>/dev/null; then
+    python3 -m mjx_edp.data generate "$d" --backend c 2>&1 | tail -n 2 | log
+  fi
   python3 -m mjx_edp.data info "$d" 2>&1 | tail -n 1 | log
 done
 echo "datasets ready after $(($(date +%s) - T0)) s" | log
