@@ -582,5 +582,6 @@ def test_train_antmaze_resumes_in_segments(tmp_path, capsys, monkeypatch):
     exported, exp_prov = policy.load_policy(out / "antmaze-controller.npz")
     trained, _ = policy.load_policy(tmp_path / "antmaze-controller.npz")
     assert exp_prov["steps"] == prov["steps"] and exp_prov["exported_from"] == str(last)
+    assert exp_prov["hyperparameters"] == dict(prov["hyperparameters"], seed=1)  # segment 1's
     for k in trained:
         np.testing.assert_array_equal(np.asarray(exported[k]), np.asarray(trained[k]))

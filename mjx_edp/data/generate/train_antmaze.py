@@ -147,6 +147,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             "seconds": round(time.time() - t0, 1),
             "device": device_name(),
             "stopped_by_time_budget": stopped,
+            "hyperparameters": hyper,
             "brax_eval": log,
         }
         (ckpt_dir / SEGMENTS).write_text(json.dumps(segments + [entry], indent=1))
@@ -215,8 +216,10 @@ def export(args: argparse.Namespace) -> dict[str, Any]:
     make_policy = ppo_networks.make_inference_fn(network)
     backend = args.backend or default_backend()
     config = antmaze.GoalReachConfig(episode_length=args.episode_length, backend=backend)
-    hyper = _hyperparameters(args)
-    hyper["seed"] = segments[-1]["seed"]
+    # the run's own (recorded since segments carry them), else this command's training options
+    hyper = segments[-1].get("hyperparameters") or dict(
+        _hyperparameters(args), seed=segments[-1]["seed"], num_timesteps=None
+    )
     run = {
         "steps": sum(seg["steps"] for seg in segments),
         "requested_steps": None,
@@ -299,7 +302,7 @@ def parse(argv=None) -> argparse.Namespace:
         "--export",
         action="store_true",
         help="no training: write the controller of --checkpoint-dir's last recorded checkpoint "
-        "(and measure --success-mazes)",
+        "(and measure --success-mazes); exit 1 if a measured maze misses 80%%",
     )
     args = p.parse_args(argv)
     if args.export and args.checkpoint_dir is None:
