@@ -534,6 +534,20 @@ def test_train_antmaze_export_needs_a_recorded_run(tmp_path):
         train_antmaze.main(["--export", "--checkpoint-dir", str(tmp_path)])
 
 
+def test_committed_antmaze_controller_meets_its_target():
+    """The committed controller is the file its provenance describes, its recorded success rate
+    (>= 200 noisy episodes) meets 80% in every maze, and it really reaches goals: a few umaze
+    evaluation episodes on the CPU (the full measurement is `antmaze_success MAZE`)."""
+    from mjx_edp.data.generate import CONTROLLER_STEM, antmaze_success
+
+    params, prov = policy.load_policy(policy.policy_path(CONTROLLER_STEM))
+    assert prov["conversion_error"] < 1e-4 and prov["success_episodes"] >= 200
+    assert set(prov["success_rate"]) == {"umaze", "medium", "large"}
+    for maze, rate in prov["success_rate"].items():
+        assert rate >= 0.8, f"{maze}: recorded success {rate:.2f} < 0.8"
+    assert antmaze_success.measure("umaze", params, episodes=8, backend="c", seed=3) >= 0.5
+
+
 @pytest.mark.slow
 def test_train_antmaze_resumes_in_segments(tmp_path, capsys, monkeypatch):
     """Two commands, one run: the first is killed after its first checkpoint, the second
