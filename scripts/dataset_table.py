@@ -174,7 +174,7 @@ def render() -> str:
         "",
         *policy_rows(),
         "",
-        "## Training the policies (GPU)",
+        "## Training the policies",
         "",
         "Run from the repository root on a GPU machine (`pip install -e .[cuda]`), then commit "
         "`mjx_edp/data/generate/policies/` and rerun this script:",
@@ -193,11 +193,13 @@ def render() -> str:
         "`OUT=/tmp/pol bash scripts/train_policies_gpu.sh 330 270`. "
         "`--expert best` makes the expert the best (sampled-action return) of the last 5 "
         "snapshots rather than the last one: late in training walker2d's snapshots swing by 20+ "
-        "normalized points from one to the next. The ant-maze controller needs more PPO steps "
-        "than one job gives (one H100: 5.2M in 449 s, compile included), so it trains in "
-        "resumable segments, one per job: `OUT=/tmp/amz bash scripts/train_antmaze_gpu.sh 420` "
-        "continues from `training_state/antmaze-ppo.tar.gz` and writes the next state to commit "
-        "there (`train_antmaze --checkpoint-dir DIR [--resume]`).",
+        "normalized points from one to the next. The ant-maze controller command above runs "
+        "as well on CPU (the committed one: 2 cores, MuJoCo C physics, 7.68M steps in 25 min; "
+        "`--export` with the same `--checkpoint-dir` writes the controller of the last "
+        "checkpoint of a run that is still going or was killed); on a GPU it trains in "
+        "resumable segments, one per 10-minute job (`OUT=/tmp/amz bash "
+        "scripts/train_antmaze_gpu.sh 420` continues from `training_state/antmaze-ppo.tar.gz` "
+        "and writes the next state to commit there).",
         "",
         "On CPU (slow, but it works: a policy whose `device` above says `cpu` was made this way; "
         "about 1.5 hours for hopper on 2 cores). Brax SAC with one update per environment step:",

@@ -85,8 +85,8 @@ def train_behaviour_command(
 
 def train_controller_command() -> str:
     return (
-        "python -m mjx_edp.data.generate.train_antmaze --steps 200000000 "
-        "--out mjx_edp/data/generate/policies"
+        "python -m mjx_edp.data.generate.train_antmaze --steps 10000000 "
+        "--checkpoint-dir runs/ppo-antmaze --out mjx_edp/data/generate/policies"
     )
 
 

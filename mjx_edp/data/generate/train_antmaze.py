@@ -1,7 +1,13 @@
-"""Train the ant-maze goal-reaching controller with Brax's PPO in MJX; save it as a policy file.
+"""Train the ant-maze goal-reaching controller with Brax's PPO; save it as a policy file.
 
-    python -m mjx_edp.data.generate.train_antmaze --steps 200000000 \
-        --out mjx_edp/data/generate/policies              # on a GPU (printed when on CPU)
+    python -m mjx_edp.data.generate.train_antmaze --steps 10000000 \
+        --checkpoint-dir runs/ppo-antmaze --out mjx_edp/data/generate/policies
+    # killed, or to check a run still going: the same with --export (no training)
+
+The committed controller was made this way on 2 CPU cores (MuJoCo C physics, 128 lanes, batch 64
+x 8 minibatches: about 5,000 env steps/s; 7.68M steps in 25 min met the 80% target in every
+maze). The lane and batch defaults follow the physics backend: those on C, Brax's GPU sizes
+(2048 lanes, batch 1024 x 32) on MJX.
 
 The controller sees the ant state without x, y and the goal relative to the torso rescaled to
 norm 10 (`antmaze.controller_input`, 29 inputs) and outputs the 8 motor commands; it is trained
@@ -40,6 +46,12 @@ from mjx_edp.data.generate import antmaze, budget, policy
 from mjx_edp.data.generate.train_behaviour import check_conversion
 
 SEGMENTS = "segments.json"
+# Lanes and PPO batch per physics backend: C steps lanes on CPU threads (the committed controller's
+# sizes), MJX wants thousands of lanes on an accelerator (Brax's ant sizes).
+BATCH_DEFAULTS = {
+    "c": {"num_envs": 128, "batch_size": 64, "num_minibatches": 8},
+    "mjx": {"num_envs": 2048, "batch_size": 1024, "num_minibatches": 32},
+}
 
 
 def _segments(ckpt_dir: Path | None) -> list[dict[str, Any]]:
@@ -108,11 +120,11 @@ def _hyperparameters(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
-    from mjx_edp.data.generate import default_backend, device_name
+    from mjx_edp.data.generate import device_name
     from mjx_edp.envs import brax_adapter
 
     brax_adapter.install_jax_compat()
-    backend = args.backend or default_backend()
+    backend = args.backend  # parse() resolved it
     config = antmaze.GoalReachConfig(episode_length=args.episode_length, backend=backend)
     env = antmaze.GoalReachEnv(config)
     hyper = _hyperparameters(args)
@@ -200,8 +212,6 @@ def export(args: argparse.Namespace) -> dict[str, Any]:
     from brax.training import checkpoint as brax_checkpoint
     from brax.training.agents.ppo import networks as ppo_networks
 
-    from mjx_edp.data.generate import default_backend
-
     ckpt_dir = Path(args.checkpoint_dir)
     last = latest_checkpoint(ckpt_dir)
     segments = _segments(ckpt_dir)
@@ -214,7 +224,7 @@ def export(args: argparse.Namespace) -> dict[str, Any]:
         preprocess_observations_fn=running_statistics.normalize,
     )
     make_policy = ppo_networks.make_inference_fn(network)
-    backend = args.backend or default_backend()
+    backend = args.backend  # parse() resolved it
     config = antmaze.GoalReachConfig(episode_length=args.episode_length, backend=backend)
     # the run's own (recorded since segments carry them), else this command's training options
     hyper = segments[-1].get("hyperparameters") or dict(
@@ -272,9 +282,9 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--out", default="mjx_edp/data/generate/policies")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--episode-length", type=int, default=500)
-    p.add_argument("--num-envs", type=int, default=2048)
-    p.add_argument("--batch-size", type=int, default=1024)
-    p.add_argument("--num-minibatches", type=int, default=32)
+    p.add_argument("--num-envs", type=int, default=None, help="default: 128 on C, 2048 on MJX")
+    p.add_argument("--batch-size", type=int, default=None, help="default: 64 on C, 1024 on MJX")
+    p.add_argument("--num-minibatches", type=int, default=None, help="default: 8 on C, 32 on MJX")
     p.add_argument("--unroll-length", type=int, default=20)
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--evals", type=int, default=20)
@@ -305,6 +315,12 @@ def parse(argv=None) -> argparse.Namespace:
         "(and measure --success-mazes); exit 1 if a measured maze misses 80%%",
     )
     args = p.parse_args(argv)
+    from mjx_edp.data.generate import default_backend
+
+    args.backend = args.backend or default_backend()
+    for name, value in BATCH_DEFAULTS[args.backend].items():
+        if getattr(args, name) is None:
+            setattr(args, name, value)
     if args.export and args.checkpoint_dir is None:
         p.error("--export needs the run's --checkpoint-dir")
     if not args.export and args.steps is None:
@@ -320,12 +336,6 @@ def main(argv=None) -> int:
         print(json.dumps({"steps": prov["steps"], "success_rate": prov["success_rate"]}))
         return _verdict(prov)
     _check_checkpoint_dir(args)
-    if jax.default_backend() == "cpu":
-        print(
-            "note: training on CPU; the real controller is GPU work. On a GPU run:\n  "
-            f"python -m mjx_edp.data.generate.train_antmaze --steps {args.steps} --out {args.out}",
-            file=sys.stderr,
-        )
     prov = train(args)
     print(json.dumps({"steps": prov["steps"], "success_rate": prov["success_rate"]}))
     _verdict(prov)
