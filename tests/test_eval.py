@@ -113,6 +113,31 @@ def test_batched_checkpoint_evaluation_reproduces_training_scores(runs, tmp_path
     assert eval_cli.main([f"run={b}", f"out={out2}"]) == 2
 
 
+def test_sampler_overrides_are_applied_and_recorded(runs, tmp_path, capsys):
+    """`sampling.*` keys evaluate the same checkpoints with another sampler (here EAS off and a
+    deterministic start), recorded in results.json and the table; bad ones are refused."""
+    _, a, _ = runs
+    out = tmp_path / "ov"
+    args = [f"run={a}", "checkpoints=40", "sampling.num_candidates=1"]
+    assert eval_cli.main([*args, "sampling.init_noise_scale=0", f"out={out}"]) == 0
+    report = json.loads((out / "results.json").read_text())
+    assert report["sampling_overrides"] == {"num_candidates": 1, "init_noise_scale": 0.0}
+    sampling = report["runs"][0]["config"]["sampling"]
+    assert sampling["num_candidates"] == 1 and sampling["init_noise_scale"] == 0.0
+    trained = {r["step"]: r for r in read_metrics(a) if "eval/normalized_score" in r}[40]
+    got = report["runs"][0]["checkpoints"][0]["mean"]
+    assert got != pytest.approx(trained["eval/normalized_score"], rel=1e-6)  # another sampler
+    assert "sampling.num_candidates=1" in (out / "table.md").read_text()
+    for bad, message in (
+        ("sampling.colour=1", "sampling fields"),
+        ("sampling.nfe=many", "expected int"),
+        ("sampling.init_noise_scale=2", "must be in [0, 1]"),
+    ):
+        assert eval_cli.main([f"run={a}", bad, f"out={tmp_path / 'bad'}"]) == 2
+        assert message in capsys.readouterr().err
+        assert not (tmp_path / "bad").exists()
+
+
 def test_gymnasium_cross_check(runs, tmp_path):
     _, a, _ = runs
     out = tmp_path / "gym"

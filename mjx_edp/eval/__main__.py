@@ -11,7 +11,12 @@ seed 0). Keys:
   episodes=N (default: each run's eval.episodes)      seed=N (default: the training run's
                                                       evaluation episodes; N draws others)
   backend=auto | mjx | c | gymnasium                  gym_episodes=10
-  out=DIR
+  out=DIR                                             sampling.FIELD=VALUE (repeatable)
+
+`sampling.FIELD=VALUE` evaluates with the runs' sampler changed (any field of the `sampling`
+section: `sampling.num_candidates=1` switches EAS off, `sampling.init_noise_scale=0`,
+`sampling.policy_scale=1.5`, `sampling.nfe=30`, ...); the table and results.json record it.
+A run without a sampler (TD3+BC's deterministic actor) is refused with it.
 
 `backend=gymnasium` (locomotion) also evaluates the last checkpoint of each run in Gymnasium's
 MuJoCo C env, one episode at a time with a jitted policy call per step, and reports its score
@@ -25,12 +30,14 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from mjx_edp.train.checkpoint import CheckpointError
-from mjx_edp.train.config import ConfigError
+from mjx_edp.train.config import ConfigError, SamplingSection
 
 USAGE = __doc__.split("\n\n")[0]
 KEYS = ("run", "checkpoints", "episodes", "seed", "backend", "gym_episodes", "out")
+SAMPLING_FIELDS = {f.name: f.type for f in dataclasses.fields(SamplingSection)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +49,15 @@ class EvalArgs:
     backend: str = "auto"
     gym_episodes: int = 10
     out: str | None = None
+    sampling: tuple[tuple[str, Any], ...] = ()  # sampling.* overrides, in the order given
+
+
+def _sampling_value(field: str, value: str):
+    kind = SAMPLING_FIELDS[field]
+    try:
+        return {"int": int, "float": float}.get(kind, str)(value)
+    except ValueError:
+        raise ConfigError(f"sampling.{field}={value!r}: expected {kind}") from None
 
 
 def parse(argv: list[str]) -> EvalArgs:
@@ -50,8 +66,16 @@ def parse(argv: list[str]) -> EvalArgs:
         if "=" not in arg:
             raise ConfigError(f"argument {arg!r}: expected key=value; keys: {list(KEYS)}")
         key, value = arg.split("=", 1)
+        if key.startswith("sampling."):
+            field = key.split(".", 1)[1]
+            if field not in SAMPLING_FIELDS:
+                raise ConfigError(f"unknown key {key!r}; sampling fields: {list(SAMPLING_FIELDS)}")
+            kw["sampling"] = kw.get("sampling", ()) + ((field, _sampling_value(field, value)),)
+            continue
         if key not in KEYS:
-            raise ConfigError(f"unknown key {key!r}; keys: {list(KEYS)}")
+            raise ConfigError(
+                f"unknown key {key!r}; keys: {list(KEYS)} and sampling.FIELD ({list(SAMPLING_FIELDS)})"
+            )
         if key == "run":
             runs.append(value)
         elif key in ("episodes", "seed", "gym_episodes"):
@@ -80,6 +104,19 @@ def parse(argv: list[str]) -> EvalArgs:
     if not runs:
         raise ConfigError("give at least one run=DIR")
     return EvalArgs(tuple(runs), **kw)
+
+
+def _with_sampling(run, overrides: dict):
+    from mjx_edp.train.setup import build_agent
+
+    if build_agent(run.config).eval_sampling is None:
+        raise ConfigError(
+            f"{run.run_dir}: {run.config.algo.name} acts with a deterministic actor, it has no "
+            "sampler to change; drop the sampling.* keys for this run"
+        )
+    cfg = run.config.with_sampling(**overrides)
+    cfg.validate_basic()
+    return dataclasses.replace(run, config=cfg)
 
 
 def _out_dir(args: EvalArgs) -> Path:
@@ -164,6 +201,8 @@ def _main(args: EvalArgs) -> int:
     from mjx_edp.eval.gym_check import GYM_IDS, agreement, gym_rollouts
 
     runs = [batch.load_run(r, args.checkpoints) for r in args.runs]
+    if args.sampling:
+        runs = [_with_sampling(r, dict(args.sampling)) for r in runs]
     if args.backend == "gymnasium":
         for r in runs:
             if r.config.env.name not in GYM_IDS:
@@ -180,12 +219,16 @@ def _main(args: EvalArgs) -> int:
     summaries = [batch.summarize_run(res) for res in results]
     out.mkdir(parents=True, exist_ok=True)
     text = table(runs, summaries)
+    if args.sampling:
+        given = ", ".join(f"sampling.{k}={v}" for k, v in args.sampling)
+        text = f"Evaluated with the runs' sampler changed: {given}\n\n" + text
     report = {
         "episodes": episodes,
         "backend": backend,
         "device": str(jax.devices()[0]),
         "device_count": jax.device_count(),
         "timing": timing,
+        "sampling_overrides": dict(args.sampling),
         "runs": [
             {"run_dir": str(r.run_dir), "config": r.config.to_dict(), **s}
             for r, s in zip(runs, summaries, strict=True)

@@ -42,7 +42,7 @@ def last_checkpoints(run_dir, window: int = em.RAT_WINDOW) -> list[int]:
 
 
 def with_sampling(cfg: RunConfig, overrides: dict) -> RunConfig:
-    return dataclasses.replace(cfg, sampling=dataclasses.replace(cfg.sampling, **overrides))
+    return cfg.with_sampling(**overrides)
 
 
 def eas_sampling(cfg: RunConfig) -> SamplingConfig:

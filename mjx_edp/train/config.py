@@ -116,6 +116,10 @@ class RunConfig:
         """Build from a plain nested dict (Hydra's composed config), rejecting unknown keys."""
         return _build(cls, tree, "")
 
+    def with_sampling(self, **overrides: Any) -> RunConfig:
+        """The same run with `sampling.*` fields replaced (evaluation variants)."""
+        return dataclasses.replace(self, sampling=dataclasses.replace(self.sampling, **overrides))
+
     def to_dict(self) -> dict[str, Any]:
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
