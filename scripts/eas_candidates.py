@@ -1,0 +1,77 @@
+"""What energy-based action selection picks, on dataset states: a diagnostic for an EDP checkpoint.
+
+    python scripts/eas_candidates.py runs/cpu_check_td3 --step 30000 [--states 200] [--seed-index 0]
+
+For `--states` observations spread evenly over the run's dataset it draws the run's evaluation
+number of candidates (`sampling.num_candidates`, DPM-Solver as in evaluation), scores them with
+min(Q1, Q2) as EAS does (Alg. 2), and prints one JSON object: the Q of the dataset action, of
+the candidates and of the best candidate; each one's mean distance to the dataset action; and
+the fraction of action entries at the +-1 bound. A best candidate far from the data with a Q lead
+inside the critics' noise is EAS amplifying critic error (docs/notes/edp_td3_early_training.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_edp.agents import edp
+from mjx_edp.data import registry
+from mjx_edp.eval import batch
+from mjx_edp.train.setup import build_agent, eval_sampling
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("run")
+    p.add_argument("--step", type=int, required=True)
+    p.add_argument("--states", type=int, default=200)
+    p.add_argument("--seed-index", type=int, default=0)
+    args = p.parse_args(argv)
+    run = batch.load_run(args.run, [args.step])
+    cfg = run.config
+    state = jax.tree.map(lambda x: x[0, args.seed_index], run.states)
+    if not isinstance(state, edp.EDPState):
+        raise SystemExit(f"error: {args.run} is a {cfg.algo.name} run; this looks at EDP's EAS")
+    sampling = eval_sampling(cfg, build_agent(cfg))
+    data = registry.load_transitions(cfg.dataset_path or cfg.dataset)
+    rows = np.linspace(0, len(data.obs) - 1, args.states).astype(int)
+    obs, act = jnp.asarray(np.asarray(data.obs)[rows]), jnp.asarray(np.asarray(data.action)[rows])
+    n = sampling.num_candidates
+    flat = jnp.broadcast_to(obs, (n,) + obs.shape)
+    cands = edp.sample_actions(state, state.policy, flat, jax.random.PRNGKey(0), sampling)
+    critic = edp._nets(state.config, state.act_dim)[1]
+    q = critic(state.critic, flat, cands).min(0)  # (n, states)
+    best = jnp.take_along_axis(cands, jnp.argmax(q, 0)[None, :, None], 0)[0]
+
+    def dist(a):
+        return float(jnp.linalg.norm(a - act, axis=-1).mean())
+
+    def at_bound(a):
+        return float((jnp.abs(a) >= 0.999).mean())
+
+    out = {
+        "run": args.run,
+        "step": args.step,
+        "states": args.states,
+        "candidates": n,
+        "q_data_action": float(critic(state.critic, obs, act).min(0).mean()),
+        "q_candidates": float(q.mean()),
+        "q_best": float(q.max(0).mean()),
+        "q_spread_std": float(q.std(0).mean()),
+        "distance_to_data_candidates": dist(cands),
+        "distance_to_data_best": dist(best),
+        "at_bound_data": at_bound(act),
+        "at_bound_candidates": at_bound(cands),
+        "at_bound_best": at_bound(best),
+    }
+    print(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
