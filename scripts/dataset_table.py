@@ -176,7 +176,8 @@ def render() -> str:
         "",
         "## Training the policies",
         "",
-        "Run from the repository root on a GPU machine (`pip install -e .[cuda]`), then commit "
+        "Run from the repository root (every committed policy was trained on 2 CPU cores; a GPU "
+        "machine, `pip install -e .[cuda]`, runs the same commands), then commit "
         "`mjx_edp/data/generate/policies/` and rerun this script:",
         "",
         "```",
