@@ -301,7 +301,7 @@ def test_ablation_cell_reevaluates_checkpoints(iql_run):
     # The plan's overrides reach the sampler the batched evaluator builds.
     cfg = runner.train_config(tables.TABLES["ablations"][1], s)
     for c in tables.TABLES["ablations"][:8]:
-        sampling = eval_sampling(variants.with_sampling(cfg, dict(c.sampling)), build_agent(cfg))
+        sampling = eval_sampling(cfg.with_sampling(**dict(c.sampling)), build_agent(cfg))
         assert {k: getattr(sampling, k) for k, _ in c.sampling} == dict(c.sampling)
 
 

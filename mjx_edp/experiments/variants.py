@@ -41,10 +41,6 @@ def last_checkpoints(run_dir, window: int = em.RAT_WINDOW) -> list[int]:
         mngr.close()
 
 
-def with_sampling(cfg: RunConfig, overrides: dict) -> RunConfig:
-    return cfg.with_sampling(**overrides)
-
-
 def eas_sampling(cfg: RunConfig) -> SamplingConfig:
     """TD3+BC's EAS settings: the run's N and temperature (50 and 1 by default, as for EDP)."""
     return SamplingConfig(
@@ -72,7 +68,7 @@ def evaluate_overridden(
     run: batch.RunCheckpoints, overrides: dict, episodes: int, backend: str | None = None
 ) -> tuple[np.ndarray, dict, dict | None]:
     """(scores (ckpts, seeds, episodes), timing, sampler used) with `sampling.*` overridden."""
-    cfg = with_sampling(run.config, overrides)
+    cfg = run.config.with_sampling(**overrides)
     results, timing = batch.evaluate_runs(
         [dataclasses.replace(run, config=cfg)], episodes, None, backend or default_backend()
     )

@@ -209,18 +209,20 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 def export(args: argparse.Namespace) -> dict[str, Any]:
     """The controller of a `--checkpoint-dir` run's last recorded checkpoint, without training:
     to check a run that is still going, or to finish one whose command was killed."""
-    from brax.training import checkpoint as brax_checkpoint
+    from brax.training.acme import running_statistics
+    from brax.training.agents.ppo import checkpoint as ppo_checkpoint
     from brax.training.agents.ppo import networks as ppo_networks
 
     ckpt_dir = Path(args.checkpoint_dir)
     last = latest_checkpoint(ckpt_dir)
     segments = _segments(ckpt_dir)
-    norm, pol, _value = brax_checkpoint.load(str(last.resolve()))[:3]
-    from brax.training.acme import running_statistics
-
+    norm, pol, _value = ppo_checkpoint.load(str(last.resolve()))[:3]
+    # The action size from the config Brax saved beside the weights, read as JSON: brax
+    # 0.14.2's own `load_config` fails on it (KeyError on the unset kernel_init).
+    saved = json.loads((last / "ppo_network_config.json").read_text())
     network = _network_factory()(
         antmaze.CONTROLLER_INPUT_DIM,
-        antmaze.GoalReachEnv(antmaze.GoalReachConfig(backend="c")).action_size,
+        saved["action_size"],
         preprocess_observations_fn=running_statistics.normalize,
     )
     make_policy = ppo_networks.make_inference_fn(network)
@@ -331,7 +333,6 @@ def parse(argv=None) -> argparse.Namespace:
 def main(argv=None) -> int:
     args = parse(argv)
     if args.export:
-        latest_checkpoint(Path(args.checkpoint_dir))
         prov = export(args)
         print(json.dumps({"steps": prov["steps"], "success_rate": prov["success_rate"]}))
         return _verdict(prov)
