@@ -44,7 +44,7 @@ done
 echo "datasets ready after $(($(date +%s) - T0)) s" | log
 LEFT=$((BUDGET - ($(date +%s) - T0)))
 python3 -m mjx_edp.experiments run "$TABLE" --steps "$STEPS" "${ONLY_ARGS[@]}" \
-  --time-budget "$LEFT" --no-progress ${EXTRA:-} 2>&1 | log
+  --time-budget "$LEFT" --ephemeral --no-progress ${EXTRA:-} 2>&1 | log
 echo "runner exit ${PIPESTATUS[0]} after $(($(date +%s) - T0)) s" | log
 tar -czf "$OUT/metrics.tar.gz" "${METRICS:-results/metrics}"
 ls -la "$OUT"

@@ -281,6 +281,40 @@ def test_time_budget_stops_cleanly(iql_run):
                  *[a for k, v in TINY for a in ("--set", f"{k}={json.dumps(v)}")]]) == 3  # fmt: skip
 
 
+def test_ephemeral_budget_stops_a_run_that_cannot_finish(iql_run, monkeypatch):
+    """--ephemeral: from the pace between its first two checkpoints, a run projected to end past
+    the budget stops at the second one; one that fits goes on; a finished one is never stopped."""
+    s, cell, *_ = iql_run
+    cfg = runner.train_config(cell, dataclasses.replace(s, steps=100))  # checkpoints every 20
+    clock = iter([100.0, 110.0, 200.0, 210.0, 220.0])
+    monkeypatch.setattr(runner.time, "perf_counter", lambda: next(clock))
+    late = runner._budget_hook(cfg, 130.0, None, ephemeral=True)
+    late(20)  # t=100: the first checkpoint, nothing to project from
+    with pytest.raises(runner._OutOfTime, match="past the time budget"):
+        late(40)  # t=110: 10 s per 20 steps, 60 steps to go -> ends at 140 > 130
+    fits = runner._budget_hook(cfg, 260.0, None, ephemeral=True)
+    fits(20)  # t=200
+    fits(40)  # t=210: 30 s to go -> 240 < 260
+    fits(100)  # t=220: the end (never stopped there)
+
+
+def test_evaluation_cells_run_right_after_their_group():
+    """A group's evaluation cells come before the next group, not after it (a later group cut by
+    the time budget on a lent machine must not take them along)."""
+    cells = tables.select("table6", ["hopper-medium", "hopper-medium-replay"])
+    steps = [(c, runner.Status("new")) for c in tables.with_sources(cells)]
+    by = {(c.dataset, c.algo): c for c, _ in steps}
+    td3bc = (by["hopper-medium", "td3bc"], by["hopper-medium-replay", "td3bc"])
+    groups = {c: td3bc for c in td3bc}
+    order = [(c.dataset, c.algo) for c, _ in runner.run_order(steps, groups)]
+    assert order[:4] == [
+        ("hopper-medium", "td3bc"), ("hopper-medium", "td3bc_eas"),
+        ("hopper-medium-replay", "td3bc"), ("hopper-medium-replay", "td3bc_eas"),
+    ]  # fmt: skip
+    assert sorted(order[4:]) == [("hopper-medium", "edp_td3"), ("hopper-medium-replay", "edp_td3")]
+    assert sorted(order) == sorted((c.dataset, c.algo) for c, _ in steps)
+
+
 def test_ablation_cell_reevaluates_checkpoints(iql_run):
     """The C.4 cells' path, on the EDP-IQL run: its last checkpoints re-evaluated with a sampler
     override; one equal to the training sampler scores every checkpoint as training did (the

@@ -2,7 +2,8 @@
 
     run TABLE [--steps N] [--seeds 3] [--episodes 100] [--eval-every 10000]
               [--only DATASET_OR_ALGO ...] [--root runs/experiments] [--metrics results/metrics]
-              [--set KEY=VALUE ...] [--generate] [--time-budget SECONDS] [--dry-run]
+              [--set KEY=VALUE ...] [--generate] [--time-budget SECONDS [--ephemeral]]
+              [--dry-run]
               [--no-progress] [--group-datasets | --no-group-datasets]
     report    [--metrics results/metrics] [--out docs/RESULTS.md] [--figures docs/results]
               [--trajectories RUN_DIR ...] [--trajectory-episodes 10]
@@ -12,7 +13,9 @@ trains / evaluates every cell not yet summarised, one after another, resuming an
 run; `--dry-run` only prints what it would do. `--set` overrides any RunConfig key for every
 cell (`--set train.chunk=500 --set algo.hidden=[64,64]`), recorded in the summaries.
 `--time-budget` ends a command with a wall-clock limit cleanly: no cell starts after it, and a
-training run stops right after its next checkpoint, so the same command resumes there. Exit
+training run stops right after its next checkpoint, so the same command resumes there; with
+`--ephemeral` (a lent machine whose run directories die with the command) it stops as soon as its
+projected end, from its pace between checkpoints, passes the budget. Exit
 status: 0 all done, 1 some cells not run (missing data, a diverged run), 2 a bad argument,
 3 stopped by the time budget (run it again).
 
@@ -59,6 +62,12 @@ def _parser() -> argparse.ArgumentParser:
         help="start no cell after it; stop a training run at its next checkpoint past it",
     )
     r.add_argument(
+        "--ephemeral",
+        action="store_true",
+        help="run directories are lost when the command ends (a lent machine): stop a training "
+        "run as soon as its projected end passes --time-budget",
+    )
+    r.add_argument(
         "--group-datasets",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -98,6 +107,7 @@ def _settings(args):
         generate=args.generate,
         progress=not args.no_progress,
         time_budget=args.time_budget,
+        ephemeral=args.ephemeral,
         group_datasets=args.group_datasets,
     )
 
