@@ -18,6 +18,7 @@ from test_train_support import write_tiny_dataset
 from mjx_edp.agents import config as agent_config
 from mjx_edp.agents import td3bc
 from mjx_edp.diffusion.samplers import SamplingConfig
+from mjx_edp.eval import batch
 from mjx_edp.experiments import paper, report, runner, tables, variants
 from mjx_edp.experiments import summary as sm
 from mjx_edp.experiments.__main__ import main
@@ -339,6 +340,35 @@ def test_ablation_cell_reevaluates_checkpoints(iql_run):
         assert {k: getattr(sampling, k) for k, _ in c.sampling} == dict(c.sampling)
 
 
+def test_ablation_cells_of_one_run_share_one_program(iql_run, tmp_path):
+    """The ablation cells of one run are one evaluation: one compiled program (the C.4 scales
+    traced per policy), each cell scoring as it does alone, the sampler equal to training's as
+    training did; each summary carries its share of the cost."""
+    s, cell, *_ = iql_run
+    s = dataclasses.replace(s, metrics=str(tmp_path / "metrics"))
+    variants_ = [(("policy_scale", 1.0),), (("policy_scale", 2.0),), (("init_noise_scale", 0.0),)]
+    cells = tuple(
+        Cell("ablations", "hopper-medium", f"edp_iql_v{i}", "edp_iql", v)
+        for i, v in enumerate(variants_)
+    )
+    steps = runner.plan(cells, s)
+    assert runner.evaluation_groups(steps) == {c: cells for c in cells}
+    assert "in one evaluation with" in runner.describe_plan(steps, s)
+    out = runner.run(cells, s, echo=lambda _: None)
+    assert out.done == [cell.key] + [c.key for c in cells]  # the source only summarised here
+    got = [json.loads(sm.summary_path(s.metrics, c).read_text()) for c in cells]
+    trained = json.loads(sm.summary_path(iql_run[0].metrics, cell).read_text())["eval_per_seed"]
+    np.testing.assert_allclose(got[0]["scores_per_seed"], trained, atol=1e-3)
+    run = batch.load_run(Path(s.root) / cell.key, [20, 40])
+    for c, summ in zip(cells, got, strict=True):
+        assert summ["cost"]["programs"] == 1 and len(summ["cost"]["shared_with"]) == 2
+        assert summ["cost"]["wall_share_s"] == pytest.approx(summ["cost"]["wall_s"] / 3, abs=1e-3)
+        assert {k: summ["sampling"][k] for k, _ in c.sampling} == dict(c.sampling)
+        alone, _, _ = variants.evaluate_overridden(run, dict(c.sampling), s.episodes)
+        np.testing.assert_allclose(summ["scores_per_seed"], alone.mean(-1), atol=1e-3)
+    assert got[1]["scores_per_seed"] != got[0]["scores_per_seed"]  # the scales did reach it
+
+
 @pytest.fixture(scope="module")
 def table6_run(workspace, iql_run):
     s = settings(workspace)
@@ -491,3 +521,15 @@ def test_antmaze_cell_and_trajectory_plot(tmp_path, monkeypatch):
     assert png.name == "trajectories_antmaze-umaze.png" and png.stat().st_size > 0
     sums = report.load_summaries(s.metrics)
     assert figures.learning_curves(sums["antmaze"], "antmaze", tmp_path / "c.png").is_file()
+
+
+def test_a_summary_is_never_replaced_by_a_concurrent_one(tmp_path):
+    """Two commands on one cell: the second summary at the same length is refused, not written
+    over the first; a longer one (an extended run) replaces it."""
+    path = tmp_path / "locomotion" / "hopper-medium__td3bc.json"
+    sm.write_summary(path, {"steps": 100, "run_dir": "gpu/run"})
+    with pytest.raises(sm.SummaryExists, match="not replaced"):
+        sm.write_summary(path, {"steps": 100, "run_dir": "cpu/run"})
+    assert json.loads(path.read_text())["run_dir"] == "gpu/run"
+    sm.write_summary(path, {"steps": 200, "run_dir": "gpu/run"})
+    assert json.loads(path.read_text())["steps"] == 200

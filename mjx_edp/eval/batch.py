@@ -1,6 +1,8 @@
 """Many checkpoints of many runs in one compiled evaluation: the agent states of every chosen
 checkpoint and seed are stacked on one leading axis and `vmap`-ed together with the episodes.
-Runs whose programs differ (env, agent config, sampler) form separate groups, one program each.
+Runs whose programs differ (env, agent config, sampler) form separate groups, one program each;
+runs that differ only in the C.4 sampler scales (`RUNTIME_SAMPLING`) share one, with the scales
+traced per policy.
 The policies x episodes of a group are split over the visible devices (`parallel.make_mesh`)."""
 
 from __future__ import annotations
@@ -8,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import jax
@@ -64,13 +67,35 @@ def load_run(path: str | Path, which: str | list[int] = "all") -> RunCheckpoints
     return RunCheckpoints(run_dir, cfg, steps, stacked, obs_dim, act_dim)
 
 
+# Sampler settings that enter the policy only as multipliers, so they can be traced values
+# instead of compile-time constants: runs that differ only in them (the C.4 ablations of one
+# checkpoint set) share one compiled program, each policy with its own values.
+RUNTIME_SAMPLING = ("policy_scale", "init_noise_scale")
+
+
 def program_key(cfg: RunConfig) -> str:
     """Runs that share this key can be stacked into one program."""
     d = cfg.to_dict()
+    d["sampling"] = {k: v for k, v in d["sampling"].items() if k not in RUNTIME_SAMPLING}
     return json.dumps(
         {k: d[k] for k in ("env", "algo", "sampling", "dataset")} | {"maze": cfg.maze},
         sort_keys=True,
     )
+
+
+def _knobs(sampling) -> tuple[float, ...]:
+    return tuple(float(getattr(sampling, k)) for k in RUNTIME_SAMPLING)
+
+
+def with_runtime_sampling(act: Callable) -> Callable:
+    """`act` over (agent state, knobs): the policy's own RUNTIME_SAMPLING values, traced."""
+
+    def act_knobs(state_knobs, obs, key, sampling):
+        state, knobs = state_knobs
+        values = {k: knobs[i] for i, k in enumerate(RUNTIME_SAMPLING)}
+        return act(state, obs, key, dataclasses.replace(sampling, **values))
+
+    return act_knobs
 
 
 def evaluate_runs(
@@ -103,11 +128,17 @@ def evaluate_runs(
         sizes = [jax.tree.leaves(f)[0].shape[0] for f in flat]
         states = jax.tree.map(lambda *x: jnp.concatenate(x), *flat)
         keys = jnp.concatenate([policy_keys(runs[i], seed) for i in idx])
+        act = agent.act
+        knobs = [_knobs(eval_sampling(runs[i].config, agent)) for i in idx] if sampling else []
+        if len(set(knobs)) > 1:  # else compiled in, as the training run's evaluation has them
+            act = with_runtime_sampling(agent.act)
+            per_policy = np.repeat(np.asarray(knobs, np.float32), sizes, axis=0)
+            states = (states, jnp.asarray(per_policy))
         mesh = parallel.make_mesh(sum(sizes), episodes, devices=devices)
         timing["meshes"].append(dict(mesh.shape))
         evaluate = make_evaluator(
             env,
-            agent.act,
+            act,
             sampling,
             episodes,
             record_xy,

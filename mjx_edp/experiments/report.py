@@ -240,7 +240,8 @@ def cost_section(sums: Summaries) -> list[str]:
         "its evaluations. Evaluation cells (Table 6's EAS, ablations) only evaluate. Cells trained "
         "in one program (several datasets of one env, `--group-datasets`) share its time: a "
         "cell's row shows the program's wall and compile time, the table sums and device-hours "
-        "count it once; 'runs in program' is how many runs (cells x seeds) shared the device.",
+        "count it once (so do the ablation cells of one run, evaluated in one call); "
+        "'runs in program' is how many runs (cells x seeds) shared the device.",
         "",
         "Paper (C.5, walker2d-medium-expert, the authors' GPU): TD3+BC 689 it/s, EDP 412 it/s.",
     ]

@@ -233,6 +233,22 @@ def program_groups(steps: list[tuple[Cell, Status]], s: Settings) -> dict[Cell, 
     return {c: tuple(g) for g in by_key.values() if len(g) > 1 for c in g}
 
 
+def evaluation_groups(steps: list[tuple[Cell, Status]]) -> dict[Cell, tuple[Cell, ...]]:
+    """{cell: the evaluation cells it is evaluated with}: the pending sampler-override cells of
+    one source run (the C.4 ablations of one dataset) are one batched evaluation, one compiled
+    program where they differ only in the C.4 scales (`variants.evaluate_overridden_many`)."""
+    by_source: dict[Cell, list[Cell]] = {}
+    for cell, st in steps:
+        if cell.kind == "evaluate" and cell.algo != EAS_ALGO and st.action == "evaluate":
+            by_source.setdefault(cell.source, []).append(cell)
+    return {c: tuple(g) for g in by_source.values() if len(g) > 1 for c in g}
+
+
+def all_groups(steps: list[tuple[Cell, Status]], s: Settings) -> dict[Cell, tuple[Cell, ...]]:
+    """Training groups where `grouping(s)`; evaluation groups always (they save compiles)."""
+    return {**(program_groups(steps, s) if grouping(s) else {}), **evaluation_groups(steps)}
+
+
 # --------------------------------------------------------------------------- running
 
 
@@ -289,7 +305,7 @@ def run(
 
     steps = plan(cells, s)
     todo = sum(st.needs_work for _, st in steps)
-    groups = program_groups(steps, s) if grouping(s) else {}
+    groups = all_groups(steps, s)
     steps = run_order(steps, groups)
     echo(f"{len(steps)} cells, {todo} to run; runs in {s.root}, summaries in {s.metrics}")
     report = RunReport()
@@ -333,7 +349,13 @@ def run(
                 "(run the command again to resume)"
             )
             break
-        except (ConfigError, DatasetError, ck.CheckpointError, TrainingDiverged) as e:
+        except (
+            ConfigError,
+            DatasetError,
+            ck.CheckpointError,
+            TrainingDiverged,
+            sm.SummaryExists,
+        ) as e:
             done, failed = [], [(c, str(e)) for c in members]
         for c, why in failed:
             report.failed.append((c.key, why))
@@ -364,6 +386,8 @@ def _with(members: tuple[Cell, ...], s: Settings) -> str:
     if len(members) == 1:
         return ""
     others = ", ".join(c.key for c in members[1:])
+    if members[0].kind == "evaluate":
+        return f", in one evaluation with {others} ({len(members)} samplers)"
     return f", in one program with {others} ({len(members) * s.seeds} runs)"
 
 
@@ -373,7 +397,7 @@ def _run_cells(cells: tuple[Cell, ...], s: Settings, on_chunk, deadline: float |
     from mjx_edp.train.loop import TrainingDiverged
 
     if cells[0].kind == "evaluate":
-        return [(cells[0], _evaluate_cell(cells[0], train_config(cells[0], s), s))], []
+        return list(zip(cells, _evaluate_cells(cells, s), strict=True)), []
     todo, failed = list(cells), []
     while todo:
         try:
@@ -416,7 +440,11 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
     return out
 
 
-def _evaluate_cell(cell: Cell, cfg: RunConfig, s: Settings) -> Path:
+def _evaluate_cells(cells: tuple[Cell, ...], s: Settings) -> list[Path]:
+    """Evaluation cells of one source run (one cell, or an `evaluation_groups` group), each
+    summary with the shared program's cost and its share of it."""
+    cell = cells[0]
+    cfg = train_config(cell, s)
     source_dir = Path(cfg.run_dir)
     steps = variants.last_checkpoints(source_dir)
     if not steps or steps[-1] != cfg.train.steps:
@@ -426,16 +454,21 @@ def _evaluate_cell(cell: Cell, cfg: RunConfig, s: Settings) -> Path:
         )
     run = batch.load_run(source_dir, steps)
     if cell.algo == EAS_ALGO:
-        scores, timing = variants.evaluate_with_sampling(
+        score, timing = variants.evaluate_with_sampling(
             run, variants.eas_sampling(run.config), s.episodes
         )
-        sampling = variants.eas_record(run.config)
+        scores, samplings = [score], [variants.eas_record(run.config)]
     else:
-        scores, timing, sampling = variants.evaluate_overridden(
-            run, dict(cell.sampling), s.episodes
+        overrides = [dict(c.sampling) for c in cells]
+        (scores, samplings), timing = variants.evaluate_overridden_many(run, overrides, s.episodes)
+    out = []
+    for c, score, sampling in zip(cells, scores, samplings, strict=True):
+        others = [o.key for o in cells if o is not c]
+        summary = sm.eval_summary(
+            c, cfg, source_dir, steps, score, sampling, timing, s.episodes, others
         )
-    summary = sm.eval_summary(cell, cfg, source_dir, steps, scores, sampling, timing, s.episodes)
-    return sm.write_summary(sm.summary_path(s.metrics, cell), summary)
+        out.append(sm.write_summary(sm.summary_path(s.metrics, c), summary))
+    return out
 
 
 def _hms(seconds: float) -> str:
@@ -471,7 +504,7 @@ def run_order(
 
 def describe_plan(steps: list[tuple[Cell, Status]], s: Settings | None = None) -> str:
     """The plan, one line per cell, in run order; with `s`, which cells train in one program."""
-    groups = program_groups(steps, s) if s is not None and grouping(s) else {}
+    groups = all_groups(steps, s) if s is not None else {}
     steps = run_order(steps, groups)
     lines = [f"{len(steps)} cells ({sum(st.needs_work for _, st in steps)} to run):"]
     for i, (cell, st) in enumerate(steps, 1):

@@ -39,8 +39,23 @@ def read_summary(path: str | Path) -> dict | None:
         return None
 
 
+class SummaryExists(ValueError):
+    """Another command wrote this cell's summary meanwhile (two machines on one cell)."""
+
+
 def write_summary(path: str | Path, summary: dict) -> Path:
+    """Write a cell's summary; one already there at the same or a longer length (written by
+    another command since this one planned) is never replaced: SummaryExists, and the run
+    directory, untouched, can be summarised again once the two are compared."""
     path = Path(path)
+    old = read_summary(path)
+    if old is not None and old.get("steps", 0) >= summary.get("steps", 0):
+        raise SummaryExists(
+            f"{path} appeared while this cell ran ({old.get('steps')} steps, run dir "
+            f"{old.get('run_dir') or old.get('source', {}).get('run_dir')}): not replaced; compare "
+            f"it with {summary.get('run_dir') or summary.get('source', {}).get('run_dir')} and "
+            "move one away, then run again to summarise"
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
@@ -179,10 +194,13 @@ def eval_summary(
     sampling: dict | None,
     timing: dict,
     episodes: int,
+    shared_with: list[str] = (),
 ) -> dict[str, Any]:
     """Summary of an evaluation cell: `scores` (checkpoints, seeds, episodes) of the source run's
-    last checkpoints; RAT = the mean over those checkpoints (the training run's RAT window)."""
+    last checkpoints; RAT = the mean over those checkpoints (the training run's RAT window).
+    `shared_with`: the cells evaluated in the same call (its cost is split evenly)."""
     per_seed = np.asarray(scores, np.float64).mean(-1)  # (checkpoints, seeds)
+    share = 1.0 / (1 + len(shared_with))
     return {
         **_common(cell, cfg.to_dict(), sampling),
         "episodes": int(episodes),
@@ -200,7 +218,11 @@ def eval_summary(
             "compile_s": round(timing["compile_s"], 3),
             "wall_s": round(timing["run_s"], 3),
             "env_steps": timing["env_steps"],
-            **_device_cost(runinfo.device(), timing["compile_s"] + timing["run_s"]),
+            "wall_share_s": round(timing["run_s"] * share, 3),
+            "compile_share_s": round(timing["compile_s"] * share, 3),
+            "programs": timing.get("programs", 1),
+            "shared_with": sorted(shared_with),
+            **_device_cost(runinfo.device(), (timing["compile_s"] + timing["run_s"]) * share),
         },
         "config": cfg.to_dict(),  # the source run's
     }

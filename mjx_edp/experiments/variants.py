@@ -68,12 +68,25 @@ def evaluate_overridden(
     run: batch.RunCheckpoints, overrides: dict, episodes: int, backend: str | None = None
 ) -> tuple[np.ndarray, dict, dict | None]:
     """(scores (ckpts, seeds, episodes), timing, sampler used) with `sampling.*` overridden."""
-    cfg = run.config.with_sampling(**overrides)
+    (scores, sampling), timing = evaluate_overridden_many(run, [overrides], episodes, backend)
+    return scores[0], timing, sampling[0]
+
+
+def evaluate_overridden_many(
+    run: batch.RunCheckpoints, overrides: list[dict], episodes: int, backend: str | None = None
+) -> tuple[tuple[list[np.ndarray], list[dict | None]], dict]:
+    """`evaluate_overridden` for several overrides of one run's checkpoints at once: variants
+    that differ only in the C.4 scales (`batch.RUNTIME_SAMPLING`, all of the ablation table)
+    share one compiled program; the timing is the whole call's."""
+    cfgs = [run.config.with_sampling(**o) for o in overrides]
     results, timing = batch.evaluate_runs(
-        [dataclasses.replace(run, config=cfg)], episodes, None, backend or default_backend()
+        [dataclasses.replace(run, config=c) for c in cfgs],
+        episodes,
+        None,
+        backend or default_backend(),
     )
-    sampling = eval_sampling(cfg, build_agent(cfg))
-    return results[0]["scores"], timing, _plain(sampling)
+    samplings = [_plain(eval_sampling(c, build_agent(c))) for c in cfgs]
+    return ([r["scores"] for r in results], samplings), timing
 
 
 def evaluate_with_sampling(
