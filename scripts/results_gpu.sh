@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run cells of the results tables (issue 6) on one fresh GPU machine inside one 10-minute command.
 #   OUT=/some/dir bash scripts/results_gpu.sh TABLE SECONDS STEPS [ONLY...]
-# e.g.  OUT=$OUT bash scripts/results_gpu.sh locomotion 420 100000 hopper-medium hopper-medium-replay hopper-medium-expert
+# e.g.  OUT=$OUT bash scripts/results_gpu.sh locomotion 480 100000 hopper-medium hopper-medium-replay hopper-medium-expert
 # 1. generates the datasets the selected cells need with MuJoCo C physics (`--backend c`, on the
 #    machine's CPU cores while the GPU idles), so they are the very datasets of docs/datasets.md
 #    (generation is deterministic per seed and backend; their `info` lines are logged to check);
@@ -43,8 +43,18 @@ for d in $DATASETS; do  # a warm machine keeps its cache from the last call
 done
 echo "datasets ready after $(($(date +%s) - T0)) s" | log
 LEFT=$((BUDGET - ($(date +%s) - T0)))
+# Pack the finished summaries every 20 s too, so a command killed at its limit still brings
+# back every cell finished before (tar to a temporary name, then an atomic rename).
+pack() {
+  mkdir -p "${METRICS:-results/metrics}"
+  tar -czf "$OUT/.metrics.tar.gz" "${METRICS:-results/metrics}" && mv "$OUT/.metrics.tar.gz" "$OUT/metrics.tar.gz"
+}
+(while sleep 20; do pack; done) &
+PACKER=$!
 python3 -m mjx_edp.experiments run "$TABLE" --steps "$STEPS" "${ONLY_ARGS[@]}" \
   --time-budget "$LEFT" --ephemeral --no-progress ${EXTRA:-} 2>&1 | log
 echo "runner exit ${PIPESTATUS[0]} after $(($(date +%s) - T0)) s" | log
-tar -czf "$OUT/metrics.tar.gz" "${METRICS:-results/metrics}"
+kill $PACKER 2>/dev/null
+wait $PACKER 2>/dev/null
+pack
 ls -la "$OUT"
