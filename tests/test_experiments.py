@@ -533,3 +533,27 @@ def test_a_summary_is_never_replaced_by_a_concurrent_one(tmp_path):
     assert json.loads(path.read_text())["run_dir"] == "gpu/run"
     sm.write_summary(path, {"steps": 200, "run_dir": "gpu/run"})
     assert json.loads(path.read_text())["steps"] == 200
+
+
+def test_generate_backend_reaches_the_generator(tmp_path, monkeypatch):
+    """--generate-backend c: a missing dataset is generated with C physics (the datasets of
+    docs/datasets.md) whatever the machine; it implies --generate (the cell is not blocked)."""
+    from mjx_edp.data import registry
+
+    for var in ("MJX_EDP_DATA_DIR", "D4RL_DATASET_DIR", "MINARI_DATASETS_PATH"):
+        monkeypatch.setenv(var, str(tmp_path / var))
+    calls = []
+
+    def fake(name, **options):
+        calls.append((name, options))
+        raise RuntimeError("generation stops here")
+
+    monkeypatch.setattr(registry, "generate_dataset", fake)
+    s = settings(tmp_path, generate=True, generate_backend="c")
+    (cell,) = tables.select("locomotion", ["walker2d-medium", "td3bc"])
+    assert runner.status(cell, s).action == "new"
+    with pytest.raises(RuntimeError, match="stops here"):
+        runner._train_cells([cell], s, None, None)
+    assert calls == [("walker2d-medium", {"backend": "c"})]
+    args = ["run", "locomotion", "--only", "walker2d-medium", "td3bc", "--dry-run"]
+    assert main([*args, "--root", str(tmp_path / "r"), "--generate-backend", "c"]) == 0

@@ -183,8 +183,10 @@ def locate(
     *,
     generate: bool = False,
     sources: tuple[str, ...] = ("d4rl", "minari", "generated"),
+    generate_options: dict[str, Any] | None = None,
 ) -> Located:
-    """Resolve a path (file or Minari dir) or a dataset name (module doc for the search order)."""
+    """Resolve a path (file or Minari dir) or a dataset name (module doc for the search order);
+    `generate_options` go to `generate_dataset` (e.g. backend="c") when it generates."""
     text = os.fspath(path_or_name)
     path = Path(text).expanduser()
     spec = dataset_spec(text) if not path.exists() else None
@@ -213,7 +215,7 @@ def locate(
             f"{spec.d4rl_files[0]} in {d4rl_dir()}",
         )
     log.warning("dataset %s not found (looked in: %s); generating it now", spec.name, looked)
-    out = generate_dataset(spec.name)
+    out = generate_dataset(spec.name, **(generate_options or {}))
     return Located(Path(out), "d4rl", "generated", spec)
 
 

@@ -2,9 +2,9 @@
 
     run TABLE [--steps N] [--seeds 3] [--episodes 100] [--eval-every 10000]
               [--only DATASET_OR_ALGO ...] [--root runs/experiments] [--metrics results/metrics]
-              [--set KEY=VALUE ...] [--generate] [--time-budget SECONDS [--ephemeral]]
-              [--dry-run]
-              [--no-progress] [--group-datasets | --no-group-datasets]
+              [--set KEY=VALUE ...] [--generate] [--generate-backend c|mjx]
+              [--time-budget SECONDS [--ephemeral]] [--dry-run] [--no-progress]
+              [--group-datasets | --no-group-datasets]
     report    [--metrics results/metrics] [--out docs/RESULTS.md] [--figures docs/results]
               [--trajectories RUN_DIR ...] [--trajectory-episodes 10]
 
@@ -52,6 +52,13 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--metrics", default="results/metrics")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides")
     r.add_argument("--generate", action="store_true", help="generate missing datasets")
+    r.add_argument(
+        "--generate-backend",
+        choices=("c", "mjx"),
+        default=None,
+        help="their physics (implies --generate; default: the generator's, MJX on a GPU); c "
+        "gives the datasets of docs/datasets.md on any machine",
+    )
     r.add_argument("--dry-run", action="store_true")
     r.add_argument("--no-progress", action="store_true")
     r.add_argument(
@@ -104,7 +111,8 @@ def _settings(args):
         root=args.root,
         metrics=args.metrics,
         overrides=tuple(overrides),
-        generate=args.generate,
+        generate=args.generate or args.generate_backend is not None,
+        generate_backend=args.generate_backend,
         progress=not args.no_progress,
         time_budget=args.time_budget,
         ephemeral=args.ephemeral,

@@ -74,6 +74,9 @@ class Settings:
     metrics: str = "results/metrics"  # summaries (committed)
     overrides: tuple[tuple[str, Any], ...] = ()  # RunConfig keys, dotted: ("train.chunk", 10)
     generate: bool = False  # generate missing datasets instead of skipping their cells
+    # Physics of that generation: None -> the generator's default (MJX on a GPU); "c" makes
+    # the datasets of docs/datasets.md on any machine (generation is deterministic per backend).
+    generate_backend: str | None = None
     progress: bool = True  # training progress bars
     # Seconds; past it no cell starts, and a training run stops right after its next checkpoint
     # (so a command with a wall-clock limit ends cleanly and the next one resumes).
@@ -424,8 +427,9 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
     ]
     if pending:
         if s.generate:
+            options = {"backend": s.generate_backend} if s.generate_backend else {}
             for i in pending:
-                data_registry.locate(cells[i].dataset, generate=True)
+                data_registry.locate(cells[i].dataset, generate=True, generate_options=options)
         group = [cfgs[i] for i in pending]
         hook = _budget_hook(group[0], deadline, on_chunk, s.ephemeral)
         train_cells(group, on_chunk=hook)
