@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run cells of the results tables (issue 6) on one fresh GPU machine inside one 10-minute command.
 #   OUT=/some/dir bash scripts/results_gpu.sh TABLE SECONDS STEPS [ONLY...]
-# e.g.  OUT=$OUT bash scripts/results_gpu.sh locomotion 480 100000 hopper-medium hopper-medium-replay hopper-medium-expert
+# e.g.  OUT=$OUT bash scripts/results_gpu.sh all 470 100000 walker2d-medium walker2d-medium-replay walker2d-medium-expert edp_td3
 # 1. generates the datasets the selected cells need with MuJoCo C physics (`--backend c`, on the
 #    machine's CPU cores while the GPU idles), so they are the very datasets of docs/datasets.md
 #    (generation is deterministic per seed and backend; their `info` lines are logged to check);

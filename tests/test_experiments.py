@@ -535,6 +535,16 @@ def test_a_summary_is_never_replaced_by_a_concurrent_one(tmp_path):
     assert json.loads(path.read_text())["steps"] == 200
 
 
+def test_an_algorithm_selects_its_evaluation_cells():
+    """--only ALGO keeps the cells evaluated from ALGO's checkpoints too."""
+    got = tables.select("table6", ["hopper-medium", "td3bc"])
+    assert [c.algo for c in got] == ["td3bc", "td3bc_eas"]
+    got = tables.select("all", ["walker2d-medium", "edp_td3"])
+    assert sorted({c.table for c in got}) == ["ablations", "locomotion"]  # Table 6's is Table 5's
+    assert len([c for c in got if c.table == "ablations"]) == 8
+    assert {c.source_algo for c in got if c.source is not None} == {"edp_td3"}
+
+
 def test_generate_backend_reaches_the_generator(tmp_path, monkeypatch):
     """--generate-backend c: a missing dataset is generated with C physics (the datasets of
     docs/datasets.md) whatever the machine; it implies --generate (the cell is not blocked)."""

@@ -513,7 +513,8 @@ def describe_plan(steps: list[tuple[Cell, Status]], s: Settings | None = None) -
     lines = [f"{len(steps)} cells ({sum(st.needs_work for _, st in steps)} to run):"]
     for i, (cell, st) in enumerate(steps, 1):
         members = groups.get(cell, (cell,))
-        shared = _with(members, s) if members[0] == cell else f", in {members[0].key}'s program"
+        what = "evaluation" if cell.kind == "evaluate" else "program"
+        shared = _with(members, s) if members[0] == cell else f", in {members[0].key}'s {what}"
         line = f"  [{i}/{len(steps)}] {cell.table}/{cell.key}: {st.action} ({st.detail})"
         lines.append(line + shared)
     return "\n".join(lines)

@@ -158,7 +158,9 @@ def cells_of(table: str) -> tuple[Cell, ...]:
 
 def select(table: str, only: list[str] | tuple[str, ...] = ()) -> tuple[Cell, ...]:
     """The table's cells, narrowed by `only` (dataset and/or algorithm names: a cell is kept when
-    its dataset is among the named datasets, if any, and its algorithm among the named ones)."""
+    its dataset is among the named datasets, if any, and its algorithm among the named ones; an
+    algorithm also keeps the evaluation cells made from its checkpoints, so `--only edp_td3` in
+    table `all` brings its C.4 ablations, and `--only td3bc` in table6 TD3+BC + EAS)."""
     cells = cells_of(table)
     datasets = {c.dataset for c in cells}
     algos = {c.algo for c in cells}
@@ -171,7 +173,10 @@ def select(table: str, only: list[str] | tuple[str, ...] = ()) -> tuple[Cell, ..
     want_d = {o for o in only if o in datasets}
     want_a = {o for o in only if o in algos}
     return tuple(
-        c for c in cells if (not want_d or c.dataset in want_d) and (not want_a or c.algo in want_a)
+        c
+        for c in cells
+        if (not want_d or c.dataset in want_d)
+        and (not want_a or c.algo in want_a or c.source_algo in want_a)
     )
 
 
