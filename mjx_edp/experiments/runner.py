@@ -18,6 +18,10 @@ last checkpoint differs from the others' (a solo run's, or a kill between the gr
 trains in a group of its own step. A group whose run diverges drops the diverged cells (reported)
 and goes on with the rest from their last checkpoint.
 
+Evaluation cells run right after the group that trains their source (`run_order`), and the
+sampler-override cells of one source (the C.4 ablations of one dataset) are one batched
+evaluation (`evaluation_groups`, on every backend: one compiled program instead of eight).
+
 Algorithms are not grouped ("several algorithms of one shape", issue 6): what a program gains
 from more runs is `vmap` turning the same update into wider kernels (one EDP-TD3 run 2,270 it/s,
 32 vmapped 21,123 it/s in total on an H200). EDP-TD3/CRR/IQL and diffusion BC are different
