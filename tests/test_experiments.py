@@ -567,3 +567,14 @@ def test_generate_backend_reaches_the_generator(tmp_path, monkeypatch):
     assert calls == [("walker2d-medium", {"backend": "c"})]
     args = ["run", "locomotion", "--only", "walker2d-medium", "td3bc", "--dry-run"]
     assert main([*args, "--root", str(tmp_path / "r"), "--generate-backend", "c"]) == 0
+
+
+def test_session_time_of_a_killed_session_is_estimated_from_its_metrics():
+    """A session that never recorded its time (killed before the fix of 2026-12-15) counts the
+    chunks and evaluations it wrote up to the step the next session resumed from."""
+    rows = [{"step": s, "train/iterations_per_s": 10.0} for s in (100, 200, 300, 400)]
+    rows[1]["eval/seconds"] = 5.0
+    sessions = [{"from_step": 0}, {"from_step": 200, "run_s": 7.0}]
+    assert sm.session_seconds(sessions, rows) == [100 / 10 + 100 / 10 + 5.0, 7.0]
+    # The last session killed too: all its rows count.
+    assert sm.session_seconds([{"from_step": 200}], rows) == [20.0]

@@ -93,6 +93,9 @@ def test_resume_equals_uninterrupted(full_run, dataset, tmp_path):
 
     def kill_at_30(step):
         if step == 30:  # metrics of step 30 are written, the last checkpoint is step 20's
+            # A SIGKILL here would leave the session's time up to its last checkpoint recorded.
+            session = json.loads((tmp_path / "killed" / "run_info.json").read_text())["sessions"][0]
+            assert session["to_step"] == 20 and session["run_s"] > 0 and not session["closed"]
             raise _Kill
 
     with pytest.raises(_Kill):
@@ -104,6 +107,7 @@ def test_resume_equals_uninterrupted(full_run, dataset, tmp_path):
     assert _leaves_equal(ck.load_policy(run_dir).state, ck.load_policy(run_full).state)
     info = json.loads((run_dir / "run_info.json").read_text())
     assert [s["from_step"] for s in info["sessions"]] == [0, 20]
+    assert [(s["to_step"], s["closed"]) for s in info["sessions"]] == [(30, True), (40, True)]
 
 
 def test_extend_finished_run_and_refuse_other_config(full_run, tmp_path):

@@ -241,7 +241,9 @@ def cost_section(sums: Summaries) -> list[str]:
         "in one program (several datasets of one env, `--group-datasets`) share its time: a "
         "cell's row shows the program's wall and compile time, the table sums and device-hours "
         "count it once (so do the ablation cells of one run, evaluated in one call); "
-        "'runs in program' is how many runs (cells x seeds) shared the device.",
+        "'runs in program' is how many runs (cells x seeds) shared the device. A session "
+        "killed before it recorded its time (only before 2026-12-15) counts the chunks and "
+        "evaluations of its metrics up to where the next session resumed.",
         "",
         "Paper (C.5, walker2d-medium-expert, the authors' GPU): TD3+BC 689 it/s, EDP 412 it/s.",
     ]

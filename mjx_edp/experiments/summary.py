@@ -91,14 +91,15 @@ def train_cost(run_dir: Path) -> dict[str, Any]:
     the device's time."""
     info = json.loads((run_dir / "run_info.json").read_text())
     sessions = info.get("sessions", [])
-    run_s = sum(float(s.get("run_s", 0.0)) for s in sessions)
+    rows = read_metrics(run_dir)
+    seconds = session_seconds(sessions, rows)
+    run_s = sum(seconds)
     compile_s = sum(sum(s.get("compile_s", {}).values()) for s in sessions)
     cells = [max(1, int(s.get("cells_in_program") or 1)) for s in sessions]
-    run_share = sum(float(s.get("run_s", 0.0)) / n for s, n in zip(sessions, cells, strict=True))
+    run_share = sum(t / n for t, n in zip(seconds, cells, strict=True))
     compile_share = sum(
         sum(s.get("compile_s", {}).values()) / n for s, n in zip(sessions, cells, strict=True)
     )
-    rows = read_metrics(run_dir)
     its = [r["train/iterations_per_s"] for r in rows if r.get("train/iterations_per_s")]
     eval_s = sum(r.get("eval/seconds") or 0.0 for r in rows)
     device = info.get("device", {})
@@ -111,12 +112,40 @@ def train_cost(run_dir: Path) -> dict[str, Any]:
         "wall_share_s": round(run_share, 3),
         "compile_share_s": round(compile_share, 3),
         "sessions": len(sessions),
+        # sessions killed before they recorded any time: theirs is estimated from metrics.jsonl
+        "sessions_estimated": sum("run_s" not in s for s in sessions),
         **_device_cost(device, run_share + compile_share),
         # How many runs (cells x seeds) shared the program and its devices, and with whom.
         "runs_in_program": max(shared) if shared else None,
         "shared_with": sorted({o for s in sessions for o in s.get("shared_with", [])}),
         "parallel": sessions[-1].get("parallel") if sessions else None,
     }
+
+
+def session_seconds(sessions: list[dict], rows: list[dict]) -> list[float]:
+    """Run time of each session (training + evaluations, no compiling): as recorded; for a
+    session killed before it recorded any (runs of before 2026-12-15 kept none until the end),
+    the time of the metrics rows it wrote before the next session resumed: every chunk's steps
+    over its iterations/s, plus its evaluations' seconds. A killed session's work after its
+    last checkpoint was redone by the next, and counts in neither."""
+    out = []
+    for i, s in enumerate(sessions):
+        if "run_s" in s:
+            out.append(float(s["run_s"]))
+            continue
+        lo = int(s.get("from_step", 0))
+        hi = int(sessions[i + 1].get("from_step", lo)) if i + 1 < len(sessions) else None
+        t, prev = 0.0, lo
+        for r in sorted(rows, key=lambda r: r["step"]):
+            step = int(r["step"])
+            if step <= lo or (hi is not None and step > hi):
+                continue
+            if r.get("train/iterations_per_s"):
+                t += (step - prev) / r["train/iterations_per_s"]
+            t += r.get("eval/seconds") or 0.0
+            prev = step
+        out.append(t)
+    return out
 
 
 def _device_cost(device: dict, seconds: float) -> dict[str, Any]:

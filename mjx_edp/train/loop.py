@@ -224,6 +224,8 @@ def train_cells(
             if step % ckpt_every == 0 or step == cfg.train.steps:
                 for d, r in enumerate(records):
                     r.save(step, layout.cell_state(ts, d), obs_dim, act_dim)
+                for r in records:
+                    r.progress(step, time.perf_counter() - t0)
             if bar is not None:
                 bar.update(cfg.train.chunk)
                 post = {"it/s": f"{rows[0]['train/iterations_per_s']:.0f}"}

@@ -113,11 +113,18 @@ class RunRecord:
         }
         self.ckpt.save(step, state, meta)
 
+    def progress(self, step: int, run_s: float) -> None:
+        """Record the session's time up to the checkpoint just saved, so that a session killed
+        later (SIGKILL, a lent machine taken back) still counts the work it kept; `close`
+        replaces it with the whole session's."""
+        if self.session is not None:
+            self.session.update(to_step=step, run_s=round(run_s, 3), closed=False)
+            write_json(self.info_path, self.info)
+
     def close(self, step: int, run_s: float) -> None:
         if self.sink is not None:
             self.sink.close()
         if self.session is not None:
-            self.session["to_step"] = step
-            self.session["run_s"] = round(run_s, 3)
+            self.session.update(to_step=step, run_s=round(run_s, 3), closed=True)
             write_json(self.info_path, self.info)
         self.ckpt.close()
