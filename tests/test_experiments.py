@@ -238,7 +238,8 @@ def test_summary_contents(iql_run):
     assert out["sampling"]["num_candidates"] == 4 and out["sampling"]["method"] == "dpm_solver"
     cost = out["cost"]
     assert cost["train_iterations_per_s"] > 0 and cost["compile_s"] > 0 and cost["sessions"] == 2
-    assert cost["device_kind"] and cost["device_hours"] > 0
+    assert cost["device_kind"] and cost["device_hours"] > 0 and cost["sessions_estimated"] == 0
+    assert [g["revision"] for g in cost["session_git"]] == [out["git"]["revision"]] * 2
     assert out["git"]["revision"] and out["config"]["algo"]["hidden"] == [32, 32]
     assert out["dataset_info"]["transitions"] > 0 and "normalized_score" in out["dataset_info"]
 

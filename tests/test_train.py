@@ -58,6 +58,7 @@ def test_run_directory_contents(full_run):
     info = json.loads((run_dir / "run_info.json").read_text())
     assert info["git"]["revision"] and info["versions"]["jax"] == jax.__version__
     assert info["sessions"][0]["compile_s"]["train_chunk"] > 0
+    assert info["sessions"][0]["git"]["revision"] == info["git"]["revision"]
     assert info["sessions"][0]["eval_backend"] == "c"
     saved = RunConfig.from_dict(json.loads((run_dir / "config.json").read_text())["config"])
     assert saved == dataclasses.replace(cfg.resolve(), dataset="hopper-tiny")  # file's name

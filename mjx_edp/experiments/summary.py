@@ -4,7 +4,8 @@ It holds what the report needs and nothing a run directory is needed for: the ru
 evaluation protocol, per-seed evaluation curves (training cells) or per-checkpoint per-seed scores
 (evaluation cells), RAT and OMS per seed (`mjx_edp.eval.metrics`), the sampler settings, the
 behaviour data's own score, and the cost (it/s, wall and compile time, device, device-hours) with
-the git revision. Run directories (checkpoints) stay out of git; these files go in.
+the git revisions (`git`: the code that wrote the summary, and evaluated an evaluation cell;
+`cost.session_git`: the code of each training session). Run directories (checkpoints) stay out of git; these files go in.
 """
 
 from __future__ import annotations
@@ -112,6 +113,8 @@ def train_cost(run_dir: Path) -> dict[str, Any]:
         "wall_share_s": round(run_share, 3),
         "compile_share_s": round(compile_share, 3),
         "sessions": len(sessions),
+        # the code each session trained with (None: a session of before 2026-12-15)
+        "session_git": [s.get("git") for s in sessions],
         # sessions killed before they recorded any time: theirs is estimated from metrics.jsonl
         "sessions_estimated": sum("run_s" not in s for s in sessions),
         **_device_cost(device, run_share + compile_share),

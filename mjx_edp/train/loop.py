@@ -37,7 +37,7 @@ from mjx_edp import parallel
 from mjx_edp.data import registry as data_registry
 from mjx_edp.eval.evaluator import make_evaluator, over_policies
 from mjx_edp.train import checkpoint as ck
-from mjx_edp.train import rundir
+from mjx_edp.train import rundir, runinfo
 from mjx_edp.train.config import ConfigError, RunConfig
 from mjx_edp.train.group import Layout, check_group
 from mjx_edp.train.program import state_sharding
@@ -157,6 +157,7 @@ def train_cells(
     session = {
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "from_step": int(ts.step),
+        "git": runinfo.git_revision(),  # the code of this session (run_info's `git`: the last's)
         "compile_s": {"train_chunk": round(t_chunk, 3), "evaluate": round(t_eval, 3)},
         "eval_sampling": dataclasses.asdict(sampling) if sampling else None,
         "eval_backend": cfg.eval.backend,
