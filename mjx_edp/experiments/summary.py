@@ -5,7 +5,8 @@ evaluation protocol, per-seed evaluation curves (training cells) or per-checkpoi
 (evaluation cells), RAT and OMS per seed (`mjx_edp.eval.metrics`), the sampler settings, the
 behaviour data's own score, and the cost (it/s, wall and compile time, device, device-hours) with
 the git revisions (`git`: the code that wrote the summary, and evaluated an evaluation cell;
-`cost.session_git`: the code of each training session). Run directories (checkpoints) stay out of git; these files go in.
+`cost.session_git`: the code of each training session). Run directories (checkpoints) stay out
+of git; these files go in.
 """
 
 from __future__ import annotations
@@ -131,6 +132,7 @@ def session_seconds(sessions: list[dict], rows: list[dict]) -> list[float]:
     the time of the metrics rows it wrote before the next session resumed: every chunk's steps
     over its iterations/s, plus its evaluations' seconds. A killed session's work after its
     last checkpoint was redone by the next, and counts in neither."""
+    rows = sorted(rows, key=lambda r: r["step"])
     out = []
     for i, s in enumerate(sessions):
         if "run_s" in s:
@@ -139,7 +141,7 @@ def session_seconds(sessions: list[dict], rows: list[dict]) -> list[float]:
         lo = int(s.get("from_step", 0))
         hi = int(sessions[i + 1].get("from_step", lo)) if i + 1 < len(sessions) else None
         t, prev = 0.0, lo
-        for r in sorted(rows, key=lambda r: r["step"]):
+        for r in rows:
             step = int(r["step"])
             if step <= lo or (hi is not None and step > hi):
                 continue
