@@ -273,10 +273,12 @@ def test_time_budget_stops_cleanly(iql_run):
     out = runner.run((cell,), more, echo=lines.append)
     assert out.stopped == f"before {cell.key}" and not out.done
     assert any("time budget spent; not started" in x for x in lines)
-    hook = runner._budget_hook(runner.train_config(cell, s), 0.0, None)  # deadline long past
+    cfg = runner.train_config(cell, s)
+    hook = runner._budget_hook(cfg, 0.0, None)  # deadline long past
     hook(10)  # between checkpoints (every 20 steps): goes on
     with pytest.raises(runner._OutOfTime):
         hook(20)
+    hook(cfg.train.steps)  # the last step: the run is finished, its summary gets written
     assert main(["run", "locomotion", "--only", "hopper-medium", "edp_iql", "--steps", "60",
                  "--seeds", "2", "--episodes", "4", "--eval-every", "20", "--root", s.root,
                  "--metrics", s.metrics, "--time-budget", "0", "--no-progress",

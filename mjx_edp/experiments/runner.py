@@ -278,13 +278,14 @@ def _budget_hook(cfg: RunConfig, deadline: float | None, on_chunk, ephemeral: bo
     def hook(step: int) -> None:
         if on_chunk is not None:
             on_chunk(step)
-        at_checkpoint = step % every == 0 or step == cfg.train.steps
+        # a run at its last step is finished: never stopped there (its summary is only a write)
+        at_checkpoint = step % every == 0 and step < cfg.train.steps
         if deadline is None or not at_checkpoint:
             return
         now = time.perf_counter()
         if now > deadline:
             raise _OutOfTime(step, "time budget spent")
-        if not ephemeral or step >= cfg.train.steps:
+        if not ephemeral:
             return
         if not first:
             first.append((step, now))
