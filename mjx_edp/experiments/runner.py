@@ -278,9 +278,10 @@ def _budget_hook(cfg: RunConfig, deadline: float | None, on_chunk, ephemeral: bo
     def hook(step: int) -> None:
         if on_chunk is not None:
             on_chunk(step)
-        # a run at its last step is finished: never stopped there (its summary is only a write)
-        at_checkpoint = step % every == 0 and step < cfg.train.steps
-        if deadline is None or not at_checkpoint:
+        # stop only right after a checkpoint, and never at the last step: that run is finished
+        # (its summary is only a write)
+        can_stop = step % every == 0 and step < cfg.train.steps
+        if deadline is None or not can_stop:
             return
         now = time.perf_counter()
         if now > deadline:
