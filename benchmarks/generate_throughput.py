@@ -69,6 +69,16 @@ def run_case(case: str, env_name: str, args) -> dict:
     }
 
 
+def _timed_case(case: str, env_name: str, args) -> dict:
+    """`run_case` with the policy where the generator puts it (`policy_device`)."""
+    import jax
+
+    from mjx_edp.data.generate import default_backend, policy_device
+
+    with jax.default_device(policy_device(args.backend or default_backend())):
+        return run_case(case, env_name, args)
+
+
 def main(argv=None) -> int:
     import jax
 
@@ -79,30 +89,60 @@ def main(argv=None) -> int:
     p.add_argument("--transitions", type=int, default=200_000)
     p.add_argument("--num-envs", type=int, default=64)
     p.add_argument("--backend", choices=["mjx", "c"], default=None)
-    p.add_argument("--out", default=None, help="write the results as JSON here")
+    p.add_argument(
+        "--baseline-backend",
+        choices=["mjx", "c"],
+        default=None,
+        help="also time each case with this backend on the same machine and print the ratio "
+        "(on a GPU: c, MuJoCo C on the CPU cores, what the results runs generate with)",
+    )
+    p.add_argument("--baseline-num-envs", type=int, default=64)
+    p.add_argument("--baseline-transitions", type=int, default=200_000)
+    p.add_argument("--out", default=None, help="write the results as JSON here (after each case)")
     args = p.parse_args(argv)
-    results = []
-    for item in args.cases.split(","):
-        env_name, case = item.split(":")
-        r = run_case(case, env_name, args)
-        print(json.dumps(r), flush=True)
-        results.append(r)
     summary = {
         "device": device_name(),
         "cpu_count": __import__("os").cpu_count(),
         "jax": jax.__version__,
-        "results": results,
+        "results": [],
     }
+    results = summary["results"]
+    for item in args.cases.split(","):
+        env_name, case = item.split(":")
+        r = _timed_case(case, env_name, args)
+        print(json.dumps(r), flush=True)
+        if args.baseline_backend:
+            base = argparse.Namespace(
+                **{
+                    **vars(args),
+                    "backend": args.baseline_backend,
+                    "num_envs": args.baseline_num_envs,
+                    "transitions": args.baseline_transitions,
+                }
+            )
+            r["baseline"] = _timed_case(case, env_name, base)
+            r["ratio_vs_baseline"] = round(
+                r["transitions_per_s"] / r["baseline"]["transitions_per_s"], 2
+            )
+            print(json.dumps(r["baseline"]), flush=True)
+        results.append(r)
+        if args.out:  # after every case: a command cut at its time limit keeps what it measured
+            with open(args.out, "w") as f:
+                json.dump(summary, f, indent=2)
     print(f"device: {summary['device']}")
     for r in results:
-        print(
+        line = (
             f"  {r['env']:>9s} {r['case']:>7s} [{r['backend']}, batch {r['num_envs']}]: "
             f"{r['transitions_per_s']:>9.0f} transitions/s -> 1M in "
             f"{r['minutes_per_1M_extrapolated']:.2f} min ({'measured' if r['transitions'] >= 1_000_000 else 'extrapolated'} from {r['transitions']})"
         )
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(summary, f, indent=2)
+        if "baseline" in r:
+            b = r["baseline"]
+            line += (
+                f"; ratio {r['ratio_vs_baseline']:.2f}x vs {b['backend']} batch {b['num_envs']} "
+                f"on the same machine ({b['transitions_per_s']:.0f} transitions/s)"
+            )
+        print(line)
     return 0
 
 

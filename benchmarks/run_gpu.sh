@@ -50,7 +50,9 @@ if [ "$PART" = quick ]; then  # the headline figures only, in under 5 minutes on
     --sequential-steps 200 --repeats 1 --out "$OUT/eval_throughput_gpu.json"
 fi
 if [ "$PART" = gen ] || [ "$PART" = all ]; then
-  run generate_throughput_gpu 150 benchmarks/generate_throughput.py --transitions 1000000 \
-    --num-envs 4096 --backend mjx --out "$OUT/generate_throughput_gpu.json"
+  # each case compiles ~60 s on a fresh machine; the JSON is written after every case
+  run generate_throughput_gpu 300 benchmarks/generate_throughput.py --transitions 1000000 \
+    --num-envs 4096 --backend mjx --baseline-backend c --baseline-transitions 200000 \
+    --cases hopper:mlp,ant_maze:antmaze --out "$OUT/generate_throughput_gpu.json"
   run grouped_training_gpu 120 benchmarks/grouped_training.py --out "$OUT/grouped_training_gpu.json"
 fi

@@ -2,9 +2,11 @@
 # Run cells of the results tables (issue 6) on one fresh GPU machine inside one 10-minute command.
 #   OUT=/some/dir bash scripts/results_gpu.sh TABLE SECONDS STEPS [ONLY...]
 # e.g.  OUT=$OUT bash scripts/results_gpu.sh all 470 100000 walker2d-medium walker2d-medium-replay walker2d-medium-expert edp_td3
-# 1. generates the datasets the selected cells need with MuJoCo C physics (`--backend c`, on the
-#    machine's CPU cores while the GPU idles), so they are the very datasets of docs/datasets.md
-#    (generation is deterministic per seed and backend; their `info` lines are logged to check);
+# 1. generates the datasets the selected cells need with MuJoCo C physics and the behaviour policy
+#    on the CPU (`--backend c`, JAX_PLATFORMS=cpu: the machine's CPU cores while the GPU idles,
+#    one process per dataset), and logs whether each matches docs/datasets.md's row (generation
+#    is deterministic per recipe, seed and floating point; a policy run on the GPU gave another
+#    sample in session 10, see docs/RESULTS.md);
 # 2. runs `python -m mjx_edp.experiments run TABLE --steps STEPS --time-budget SECONDS` (datasets
 #    of one env and algorithm in one program: the runner's default on a GPU);
 # 3. writes $OUT/metrics.tar.gz (results/metrics/: every finished cell's summary - untar it in the
@@ -37,10 +39,23 @@ echo "datasets: $DATASETS" | log
 for d in $DATASETS; do  # a warm machine keeps its cache from the last call
   if ! python3 -c 'import sys; from mjx_edp.data import registry; registry.locate(sys.argv[1])' \
     "$d" 2>/dev/null; then
-    python3 -m mjx_edp.data generate "$d" --backend c 2>&1 | tail -n 2 | log
+    (JAX_PLATFORMS=cpu python3 -m mjx_edp.data generate "$d" --backend c 2>&1 \
+      | tail -n 2 | log) &
   fi
-  python3 -m mjx_edp.data info "$d" 2>&1 | tail -n 1 | log
 done
+wait
+JAX_PLATFORMS=cpu python3 - $DATASETS <<'EOF' 2>&1 | log
+import sys
+from mjx_edp.data.__main__ import info
+from mjx_edp.experiments.report import documented_datasets
+doc = documented_datasets("docs/datasets.md")
+for name in sys.argv[1:]:
+    s, d = info(name), doc.get(name)
+    same = d is not None and (s["transitions"], s["episodes"]) == (d["transitions"], d["episodes"])
+    print(f"{name}: {s['transitions']} transitions, {s['episodes']} episodes, normalized "
+          f"{s['normalized_score']:.1f}; docs/datasets.md: {d}; "
+          + ("the same sample" if same else "ANOTHER SAMPLE than docs/datasets.md"))
+EOF
 echo "datasets ready after $(($(date +%s) - T0)) s" | log
 LEFT=$((BUDGET - ($(date +%s) - T0)))
 # Pack the finished summaries every 20 s too, so a command killed at its limit still brings

@@ -139,27 +139,40 @@ def eval_table(r) -> list[str]:
 
 
 def gen_table(r) -> list[str]:
-    out = [
-        f"Dataset generation, `python benchmarks/generate_throughput.py` ({r['device']}, {r['cpu_count']} cores):",
-        "",
-        "| case | transitions/s | minutes per 1M | measured on |",
-        "|---|---:|---:|---|",
-    ]
-    seen = set()
     if "runs" in r:  # the CPU file merges two invocations (1M and 100k transitions)
         runs = r["runs"].get("transitions_1M", []) + r["runs"].get("transitions_100k", [])
     else:  # one invocation of the benchmark, as written by --out
         runs = r["results"]
+    ratio = any("baseline" in run for run in runs)
+    out = [
+        f"Dataset generation, `python benchmarks/generate_throughput.py` ({r['device']}, {r['cpu_count']} cores):",
+        "",
+        "| case | transitions/s | minutes per 1M | measured on |"
+        + (" baseline, same machine | ratio |" if ratio else ""),
+        "|---|---:|---:|---|" + ("---|---:|" if ratio else ""),
+    ]
+    seen = set()
     for run in runs:
         key = (run["env"], run["case"])
         if key in seen:
             continue
         seen.add(key)
         how = f"{run['transitions']:,} transitions"
-        out.append(
+        row = (
             f"| {run['env']} {run['case']} ({run['backend']}) | {run['transitions_per_s']:,.0f} | "
             f"{run['minutes_per_1M_extrapolated']:.1f} | {how} |"
         )
+        if ratio and "baseline" in run:
+            b = run["baseline"]
+            row += (
+                f" {b['backend']}, batch {b['num_envs']}: {b['transitions_per_s']:,.0f}/s | "
+                f"{run['ratio_vs_baseline']:.2f}x |"
+            )
+        elif ratio:
+            row += " — | — |"
+        out.append(row)
+    if r.get("note"):
+        out += ["", r["note"]]
     return out
 
 

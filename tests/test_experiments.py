@@ -436,6 +436,40 @@ def test_report_of_nothing_and_dataset_table(tmp_path):
     assert text == report.render(sums, report.behaviour_scores(sums, md))  # reproducible
 
 
+def test_report_names_cells_trained_on_another_dataset_sample(tmp_path):
+    md = tmp_path / "datasets.md"
+    md.write_text(
+        "| dataset | transitions | episodes | return mean ± std | normalized | source |\n"
+        "|---|---:|---:|---:|---:|---|\n"
+        "| walker2d-medium | 1000000 | 2650 | 1349.8 ± 906.6 | 29.4 | generated |\n"
+        "| hopper-medium | 1000000 | 2914 | 1098.6 ± 225.3 | 34.4 | generated |\n"
+    )
+    doc = report.documented_datasets(md)
+    assert doc["walker2d-medium"] == {"transitions": 1000000, "episodes": 2650, "normalized": 29.4}
+
+    def summary(dataset, algo, episodes, score):
+        info = {"transitions": 1000000, "episodes": episodes, "normalized_score": score}
+        return {
+            "dataset": dataset,
+            "algo": algo,
+            "dataset_info": info,
+            "cost": {"device_kind": "NVIDIA H200"},
+        }
+
+    sums = {t: {} for t in report.TABLES}
+    sums["locomotion"] = {
+        "walker2d-medium__td3bc": summary("walker2d-medium", "td3bc", 2610, 29.83),
+        "walker2d-medium__edp_td3": summary("walker2d-medium", "edp_td3", 2610, 29.83),
+        "hopper-medium__td3bc": summary("hopper-medium", "td3bc", 2914, 34.38),  # the same
+    }
+    lines = report.dataset_deviations(sums, doc)
+    assert lines == [
+        "- walker2d-medium: 1000000 transitions, 2610 episodes, behaviour 29.8 "
+        "(docs/datasets.md: 1000000, 2650, 29.4); cells EDP-TD3, TD3+BC, run on NVIDIA H200"
+    ]
+    assert report.dataset_deviations({t: {} for t in report.TABLES}, doc) == []
+
+
 def test_summary_numbers_use_eval_metrics():
     h = np.arange(24, dtype=float).reshape(12, 2)
     assert sm.seed_stats(h.max(0))["per_seed"] == [22.0, 23.0]

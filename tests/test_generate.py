@@ -213,6 +213,9 @@ def test_policy_recipes_end_to_end(tmp_path, monkeypatch):
     # medium-expert is the medium dataset then the expert dataset, generated with the same seed.
     np.testing.assert_array_equal(me["observations"][:600], med["observations"])
     np.testing.assert_array_equal(me["observations"][600:], exp["observations"])
+    # MuJoCo C recipes run their policy on the CPU wherever they run (the same sample as here)
+    assert meta["generator"]["backend"] == "c" and gen.policy_device("c").platform == "cpu"
+    assert meta["generator"]["policy_device"].startswith("cpu:")
     mr, meta = gen.generate_arrays("hopper-medium-replay", transitions=800, **kw)
     assert len(mr["rewards"]) == 800
     rows = [s["rows"] for s in json.loads(meta["provenance"]["policy"]["snapshots"])]

@@ -57,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
         choices=("c", "mjx"),
         default=None,
         help="their physics (implies --generate; default: the generator's, MJX on a GPU); c "
-        "gives the datasets of docs/datasets.md on any machine",
+        "(MuJoCo C, the policy on the CPU) gives the samples docs/datasets.md measures",
     )
     r.add_argument("--dry-run", action="store_true")
     r.add_argument("--no-progress", action="store_true")
@@ -151,7 +151,9 @@ def cmd_report(args) -> int:
         if path is not None:
             made[family] = os.path.relpath(path, out.parent)
     trajs = [os.path.relpath(p, out.parent) for p in sorted(fig_dir.glob("trajectories_*.png"))]
-    text = report.render(sums, report.behaviour_scores(sums, args.datasets_md), made, trajs)
+    behaviour = report.behaviour_scores(sums, args.datasets_md)
+    documented = report.documented_datasets(args.datasets_md)
+    text = report.render(sums, behaviour, made, trajs, documented)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(f"wrote {out}")

@@ -58,20 +58,61 @@ def _num(x: float | None) -> str:
     return DASH if x is None else f"{x:.1f}"
 
 
+def documented_datasets(datasets_md: str | Path | None) -> dict[str, dict]:
+    """The committed dataset table's rows: name -> transitions, episodes, normalized score."""
+    out: dict[str, dict] = {}
+    if datasets_md is None or not Path(datasets_md).is_file():
+        return out
+    for line in Path(datasets_md).read_text().splitlines():
+        cols = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cols) >= 5 and cols[1].isdigit() and re.fullmatch(r"-?\d+(\.\d+)?", cols[4]):
+            out[cols[0]] = {
+                "transitions": int(cols[1]),
+                "episodes": int(cols[2]) if cols[2].isdigit() else None,
+                "normalized": float(cols[4]),
+            }
+    return out
+
+
 def behaviour_scores(sums: Summaries, datasets_md: str | Path | None) -> dict[str, float]:
     """Normalized score of each dataset's own episodes: from the summaries, else the committed
     dataset table's `normalized` column."""
-    out: dict[str, float] = {}
-    if datasets_md is not None and Path(datasets_md).is_file():
-        for line in Path(datasets_md).read_text().splitlines():
-            cols = [c.strip() for c in line.strip().strip("|").split("|")]
-            if len(cols) >= 5 and re.fullmatch(r"-?\d+(\.\d+)?", cols[4] or "x"):
-                out[cols[0]] = float(cols[4])
+    out = {k: v["normalized"] for k, v in documented_datasets(datasets_md).items()}
     for table in sums.values():
         for s in table.values():
             info = s.get("dataset_info") or {}
             if info.get("normalized_score") is not None:
                 out[s["dataset"]] = float(info["normalized_score"])
+    return out
+
+
+def dataset_deviations(sums: Summaries, documented: dict[str, dict]) -> list[str]:
+    """One line per dataset sample, other than the documented one, that training cells used.
+    Generation is deterministic per recipe, seed and floating point: a sample made where the
+    behaviour policy's arithmetic differs (another device) is another draw of the same recipe,
+    and its episode count tells it apart."""
+    samples: dict[tuple, list[str]] = {}
+    for table in ("locomotion", "antmaze"):
+        for s in _own(sums, table):
+            info, doc = s.get("dataset_info") or {}, documented.get(s["dataset"])
+            if doc is None or not info:
+                continue
+            if (info.get("transitions"), info.get("episodes")) == (
+                doc["transitions"],
+                doc["episodes"],
+            ):
+                continue
+            key = (s["dataset"], info.get("transitions"), info.get("episodes"))
+            key += (info.get("normalized_score"), (s.get("cost") or {}).get("device_kind"))
+            samples.setdefault(key, []).append(ALGO_LABELS.get(s["algo"], s["algo"]))
+    out = []
+    for (name, n, episodes, score, device), algos in sorted(samples.items()):
+        doc = documented[name]
+        out.append(
+            f"- {name}: {n} transitions, {episodes} episodes, behaviour {_num(score)} "
+            f"(docs/datasets.md: {doc['transitions']}, {doc['episodes']}, "
+            f"{_num(doc['normalized'])}); cells {', '.join(sorted(set(algos)))}, run on {device}"
+        )
     return out
 
 
@@ -96,7 +137,7 @@ def _values(sums: Summaries, table: str, field: str) -> str:
     return shown if len(vals) == 1 else f"**mixed: {shown}**"
 
 
-def protocol_section(sums: Summaries) -> list[str]:
+def protocol_section(sums: Summaries, documented: dict[str, dict] | None = None) -> list[str]:
     lines = [
         "| table | cells measured | steps per run | seeds | episodes per evaluation | "
         "evaluated every (steps) |",
@@ -119,6 +160,17 @@ def protocol_section(sums: Summaries) -> list[str]:
     )
     lines += ["", "Evaluation samplers of the diffusion policies (training cells):"]
     lines += [f"- `{v}`" for v in samplers] or [f"- {DASH} (nothing measured yet)"]
+    deviations = dataset_deviations(sums, documented or {})
+    if deviations:
+        lines += [
+            "",
+            "Datasets: these training cells (and the evaluations of their checkpoints) used "
+            "another sample of the dataset's recipe than the "
+            "one `docs/datasets.md` measures (same recipe, policy and seed; generated where the "
+            "behaviour policy's floating point differed, so the chaotic episodes diverge; the "
+            "*behaviour data* column shows the sample the cells used):",
+            *deviations,
+        ]
     return lines
 
 
@@ -317,6 +369,7 @@ def render(
     behaviour: dict[str, float],
     figures: dict[str, str] | None = None,
     trajectories: list[str] | None = None,
+    documented: dict[str, dict] | None = None,
 ) -> str:
     figures = figures or {}
     measured = sum(_count(sums, t)[0] for t in TABLES)
@@ -347,7 +400,7 @@ def render(
         "",
         "## Protocol",
         "",
-        *protocol_section(sums),
+        *protocol_section(sums, documented),
         "",
         "## Table 5: gym locomotion",
         "",

@@ -78,8 +78,9 @@ class Settings:
     metrics: str = "results/metrics"  # summaries (committed)
     overrides: tuple[tuple[str, Any], ...] = ()  # RunConfig keys, dotted: ("train.chunk", 10)
     generate: bool = False  # generate missing datasets instead of skipping their cells
-    # Physics of that generation: None -> the generator's default (MJX on a GPU); "c" makes
-    # the datasets of docs/datasets.md on any machine (generation is deterministic per backend).
+    # Physics of that generation: None -> the generator's default (MJX on a GPU); "c" (MuJoCo C,
+    # the policy on the CPU) makes the datasets of docs/datasets.md on a CPU machine; on another
+    # check with `report.check_datasets` (the sample can differ where floating point does).
     generate_backend: str | None = None
     progress: bool = True  # training progress bars
     # Seconds; past it no cell starts, and a training run stops right after its next checkpoint

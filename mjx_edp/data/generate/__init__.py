@@ -74,6 +74,17 @@ def device_name() -> str:
     return f"{d.platform}:{getattr(d, 'device_kind', d.platform)} x{jax.device_count()}"
 
 
+def policy_device(backend: str):
+    """Where a recipe's policy runs: with MuJoCo C physics (`c`) always on the CPU, so that
+    `c` data is the same on a GPU machine as on a CPU one. The episodes are chaotic: a GPU
+    matmul's last-bit differences in the behaviour MLP's actions gave a different sample of the
+    same recipe (walker2d-medium: 2610 episodes on an H200 vs 2650 on the CPU, session 10);
+    on the CPU the physics callback also needs no device-host copy per step."""
+    import jax
+
+    return jax.devices("cpu")[0] if backend == "c" else jax.devices()[0]
+
+
 def train_behaviour_command(
     env: str, steps: int | None = None, out: str = "mjx_edp/data/generate/policies"
 ) -> str:
@@ -164,7 +175,14 @@ def _collector(env, kind: str, n: int, num_envs: int):
     from mjx_edp.data.generate import antmaze, collector, policy
 
     chunk = chunk_steps_for(n, num_envs)
-    key = (env.unwrapped.name, json.dumps(_env_config(env), sort_keys=True), kind, num_envs, chunk)
+    key = (
+        env.unwrapped.name,
+        env.unwrapped.backend,  # c and MJX programs live on different devices (`policy_device`)
+        json.dumps(_env_config(env), sort_keys=True),
+        kind,
+        num_envs,
+        chunk,
+    )
     if key not in _COLLECTORS:
         if kind == "uniform":
             fn, observe = collector.uniform_policy(env.action_size), collector.default_observe
@@ -335,6 +353,8 @@ def generate_arrays(
     env_overrides: dict[str, Any] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The arrays and metadata of dataset `name`, without writing anything."""
+    import jax
+
     spec = registry.dataset_spec(name)
     if spec is None:
         raise DatasetError(None, None, f"unknown dataset name {name!r}")
@@ -344,13 +364,17 @@ def generate_arrays(
     backend = backend or default_backend()
     num_envs = int(num_envs or default_num_envs(backend))
     overrides = dict(env_overrides or {})
+    device = policy_device(backend)
     t0 = time.perf_counter()
-    if env_name == "ant_maze":
-        data, prov = _antmaze(spec.name, quality, n, seed, num_envs, backend, progress, overrides)
-    else:
-        data, prov = _locomotion(
-            spec.name, env_name, quality, n, seed, num_envs, backend, progress, overrides
-        )
+    with jax.default_device(device):
+        if env_name == "ant_maze":
+            data, prov = _antmaze(
+                spec.name, quality, n, seed, num_envs, backend, progress, overrides
+            )
+        else:
+            data, prov = _locomotion(
+                spec.name, env_name, quality, n, seed, num_envs, backend, progress, overrides
+            )
     meta = {
         registry.META_ENV: spec.env,
         registry.META_NAME: spec.name,
@@ -363,6 +387,7 @@ def generate_arrays(
             "num_envs": int(num_envs),
             "backend": backend,
             "device": device_name(),
+            "policy_device": f"{device.platform}:{getattr(device, 'device_kind', device.platform)}",
             "git_revision": _git_revision(),
             "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
             "seconds": round(time.perf_counter() - t0, 3),
