@@ -12,6 +12,11 @@
 # 3. writes $OUT/metrics.tar.gz (results/metrics/: every finished cell's summary - untar it in the
 #    repository root and commit) and $OUT/results.log. A cell the budget cut is lost with the
 #    machine (its checkpoints are too large to bring back): size ONLY to what fits.
+# DEFERRED=1 (the default) passes --deferred-eval: the training group only checkpoints, then all
+# its checkpoints are evaluated in one batched program (the same scores; on an H200 the loop's
+# evaluations were 172 of TD3+BC's 224 s, while one EAS cell's 3000 episodes took 22 s). The
+# budget projection sees only the training: leave the batched evaluation's time (~30 s TD3+BC,
+# est. ~200 s for an EDP row of 27,000 EAS episodes, not yet measured) inside SECONDS.
 # EXTRA (env) adds runner options (a CPU smoke test: EXTRA="--eval-every 100 --episodes 2 --seeds 2
 # --set train.chunk=50 --metrics /tmp/m"); METRICS (env) is where the summaries are (results/metrics).
 # STEPS is the one length of every cell of a table (issue 6): keep it what results/metrics holds.
@@ -24,6 +29,7 @@ ONLY=("$@")
 OUT=${OUT:-/tmp/results_out}
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
+DEFERRED_ARG=$([ "${DEFERRED:-1}" = 1 ] && echo --deferred-eval)
 nvidia-smi -L || true
 log() { grep --line-buffered -v warp | tee -a "$OUT/results.log"; }
 T0=$(date +%s)
@@ -67,7 +73,7 @@ pack() {
 (while sleep 20; do pack; done) &
 PACKER=$!
 python3 -m mjx_edp.experiments run "$TABLE" --steps "$STEPS" "${ONLY_ARGS[@]}" \
-  --time-budget "$LEFT" --ephemeral --no-progress ${EXTRA:-} 2>&1 | log
+  --time-budget "$LEFT" --ephemeral --no-progress $DEFERRED_ARG ${EXTRA:-} 2>&1 | log
 echo "runner exit ${PIPESTATUS[0]} after $(($(date +%s) - T0)) s" | log
 kill $PACKER 2>/dev/null
 wait $PACKER 2>/dev/null

@@ -379,6 +379,33 @@ def table6_run(workspace, iql_run):
     return s, runner.run(cells, s, echo=lambda _: None)
 
 
+def test_deferred_evaluation_scores_as_the_loop_does(iql_run, tmp_path):
+    """`--deferred-eval`: the loop only checkpoints, then the runner evaluates every evaluation
+    step's checkpoint in one batched program with the loop's keys: the same history as the
+    loop's evaluations (the killed-and-resumed EDP-IQL run), its time counted in the cost."""
+    s, cell, *_ = iql_run
+    d = dataclasses.replace(
+        s, root=str(tmp_path / "runs"), metrics=str(tmp_path / "metrics"), deferred_eval=True
+    )
+    assert runner.eval_steps(runner.train_config(cell, d)) == [20, 40]
+    out = runner.run((cell,), d, echo=lambda _: None)
+    assert out.done == [cell.key] and not out.failed
+    got = json.loads(sm.summary_path(d.metrics, cell).read_text())
+    trained = json.loads(sm.summary_path(s.metrics, cell).read_text())
+    assert got["eval_steps"] == trained["eval_steps"] == [20, 40]
+    np.testing.assert_allclose(got["eval_per_seed"], trained["eval_per_seed"], atol=1e-3)
+    assert got["config"]["eval"]["deferred"] is True
+    assert got["cost"]["deferred_eval"]["steps"] == [20, 40]
+    assert got["cost"]["eval_s"] == pytest.approx(got["cost"]["deferred_eval"]["run_s"], abs=1e-3)
+    steps, history, _ = sm.eval_history(Path(d.root) / cell.key)
+    assert steps == [] and history == []  # the loop evaluated nothing
+    # A deferred run and a plain one are the same run: neither summary conflicts with the other.
+    assert runner.status(cell, dataclasses.replace(s, metrics=d.metrics)).action == "done"
+    # The datasets of one env share one evaluation program (a grouped row evaluates at once).
+    other = dataclasses.replace(runner.train_config(cell, d), dataset="hopper-medium-replay")
+    assert batch.program_key(other) == batch.program_key(runner.train_config(cell, d))
+
+
 def test_table6_td3bc_with_eas(table6_run):
     s, out = table6_run
     assert out.done == ["hopper-medium__td3bc", "hopper-medium__td3bc_eas"] and not out.failed

@@ -74,11 +74,13 @@ RUNTIME_SAMPLING = ("policy_scale", "init_noise_scale")
 
 
 def program_key(cfg: RunConfig) -> str:
-    """Runs that share this key can be stacked into one program."""
+    """Runs that share this key can be stacked into one program: the datasets of one env (a
+    grouped training row) too, as the dataset enters the policy only through its state (TD3+BC's
+    observation statistics) and the env only through the maze."""
     d = cfg.to_dict()
     d["sampling"] = {k: v for k, v in d["sampling"].items() if k not in RUNTIME_SAMPLING}
     return json.dumps(
-        {k: d[k] for k in ("env", "algo", "sampling", "dataset")} | {"maze": cfg.maze},
+        {k: d[k] for k in ("env", "algo", "sampling")} | {"maze": cfg.maze},
         sort_keys=True,
     )
 

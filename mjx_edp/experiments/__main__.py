@@ -4,7 +4,7 @@
               [--only DATASET_OR_ALGO ...] [--root runs/experiments] [--metrics results/metrics]
               [--set KEY=VALUE ...] [--generate] [--generate-backend c|mjx]
               [--time-budget SECONDS [--ephemeral]] [--dry-run] [--no-progress]
-              [--group-datasets | --no-group-datasets]
+              [--group-datasets | --no-group-datasets] [--deferred-eval]
     report    [--metrics results/metrics] [--out docs/RESULTS.md] [--figures docs/results]
               [--trajectories RUN_DIR ...] [--trajectory-episodes 10]
 
@@ -80,6 +80,12 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="train the datasets of one env and algorithm in one program (default: on GPU)",
     )
+    r.add_argument(
+        "--deferred-eval",
+        action="store_true",
+        help="train with checkpoints only, then evaluate them all in one batched program "
+        "(the same scores; fewer, larger programs, for a GPU)",
+    )
     g = sub.add_parser("report", help="write docs/RESULTS.md from the summaries")
     g.add_argument("--metrics", default="results/metrics")
     g.add_argument("--out", default="docs/RESULTS.md")
@@ -117,6 +123,7 @@ def _settings(args):
         time_budget=args.time_budget,
         ephemeral=args.ephemeral,
         group_datasets=args.group_datasets,
+        deferred_eval=args.deferred_eval,
     )
 
 

@@ -22,6 +22,12 @@ Evaluation cells run right after the group that trains their source (`run_order`
 sampler-override cells of one source (the C.4 ablations of one dataset) are one batched
 evaluation (`evaluation_groups`, on every backend: one compiled program instead of eight).
 
+Deferred evaluation (`Settings.deferred_eval`, `--deferred-eval`): the training loop only saves
+the checkpoints of the evaluation steps, and the runner then evaluates all of them, of every
+cell of the program, in one batched program (`eval.batch`) with the loop's own evaluation keys,
+so the summaries hold the same numbers. On a GPU the loop's evaluations (a few hundred episodes
+each) are latency-bound; one program over every checkpoint replaces ten of them.
+
 Algorithms are not grouped ("several algorithms of one shape", issue 6): what a program gains
 from more runs is `vmap` turning the same update into wider kernels (one EDP-TD3 run 2,270 it/s,
 32 vmapped 21,123 it/s in total on an H200). EDP-TD3/CRR/IQL and diffusion BC are different
@@ -43,6 +49,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from mjx_edp.agents.config import train_steps
 from mjx_edp.data import registry as data_registry
@@ -93,6 +101,11 @@ class Settings:
     ephemeral: bool = False
     # Several datasets of one env in one compiled program; None: where JAX has an accelerator.
     group_datasets: bool | None = None
+    # Train with only checkpoints at the evaluation steps, then evaluate every checkpoint of the
+    # program's cells in one batched program (`eval.deferred`): the same keys, so the same
+    # scores as the loop's evaluations, in fewer, larger programs (GPU work is latency-bound at
+    # a few hundred episodes).
+    deferred_eval: bool = False
 
 
 def steps_for(cell: Cell, s: Settings) -> int:
@@ -102,12 +115,15 @@ def steps_for(cell: Cell, s: Settings) -> int:
 def train_config(cell: Cell, s: Settings) -> RunConfig:
     """The resolved RunConfig of a training cell (of an evaluation cell: its source's)."""
     cell = cell.source or cell
+    steps = steps_for(cell, s)
+    # Keep the RAT window's checkpoints: the evaluation cells read exactly those; a deferred
+    # evaluation reads every evaluation step's.
+    keep = max(em.RAT_WINDOW, steps // s.eval_every) if s.deferred_eval else em.RAT_WINDOW
     cfg = RunConfig(
         env=EnvSection(cell.env),
         algo=AlgoSection(cell.algo),
-        # Keep the RAT window's checkpoints: the evaluation cells read exactly those.
-        train=TrainSection(steps=steps_for(cell, s), keep_checkpoints=em.RAT_WINDOW),
-        eval=EvalSection(every=s.eval_every, episodes=s.episodes),
+        train=TrainSection(steps=steps, keep_checkpoints=keep),
+        eval=EvalSection(every=s.eval_every, episodes=s.episodes, deferred=s.deferred_eval),
         dataset=cell.dataset,
         num_seeds=s.seeds,
         run_dir=str(Path(s.root) / cell.key),
@@ -440,14 +456,52 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
         group = [cfgs[i] for i in pending]
         hook = _budget_hook(group[0], deadline, on_chunk, s.ephemeral)
         train_cells(group, on_chunk=hook)
+    deferred = _deferred_evaluation(cfgs)
     sampling = eval_sampling(cfgs[0], build_agent(cfgs[0]))
     record = None if sampling is None else dataclasses.asdict(sampling)
     out = []
-    for cell, cfg in zip(cells, cfgs, strict=True):
+    for i, (cell, cfg) in enumerate(zip(cells, cfgs, strict=True)):
         summary = sm.train_summary(
-            cell, cfg, Path(cfg.run_dir), record, sm.dataset_info(cell.dataset)
+            cell, cfg, Path(cfg.run_dir), record, sm.dataset_info(cell.dataset), deferred.get(i)
         )
         out.append(sm.write_summary(sm.summary_path(s.metrics, cell), summary))
+    return out
+
+
+def eval_steps(cfg: RunConfig) -> list[int]:
+    """The steps the training loop evaluates at (every `eval.every`, and the last)."""
+    every, steps = cfg.eval.every, cfg.train.steps
+    return sorted({*range(every, steps + 1, every), steps})
+
+
+def _deferred_evaluation(cfgs: list[RunConfig]) -> dict[int, dict]:
+    """Finished runs whose evaluation history lacks some of `eval_steps` (trained with
+    `eval.deferred`, or a kill between training and this): those checkpoints of every such run,
+    in one batched evaluation (one program per `batch.program_key`), with the training run's own
+    evaluation keys. {index in cfgs: {"steps", "history", "timing", "share"}}; the history is
+    the run's complete one, (evaluations, seeds)."""
+    todo = []
+    for i, cfg in enumerate(cfgs):
+        done, history, _ = sm.eval_history(Path(cfg.run_dir))
+        missing = [x for x in eval_steps(cfg) if x not in done]
+        if missing:
+            todo.append((i, dict(zip(done, history, strict=True)), missing))
+    if not todo:
+        return {}
+    runs = [batch.load_run(cfgs[i].run_dir, missing) for i, _, missing in todo]
+    results, timing = batch.evaluate_runs(runs, cfgs[0].eval.episodes, None, cfgs[0].eval.backend)
+    out = {}
+    for (i, known, missing), res in zip(todo, results, strict=True):
+        per_seed = np.asarray(res["scores"], np.float64).mean(-1)  # (checkpoints, seeds)
+        merged = known | {x: row.tolist() for x, row in zip(missing, per_seed, strict=True)}
+        steps = sorted(merged)
+        out[i] = {
+            "steps": steps,
+            "history": [merged[x] for x in steps],
+            "timing": timing,
+            "share": 1.0 / len(todo),
+            "evaluated_steps": missing,
+        }
     return out
 
 

@@ -86,11 +86,11 @@ def eval_history(run_dir: Path) -> tuple[list[int], list[list[float]], int | Non
     return [int(s) for s in meta["eval_steps"]], meta["eval_history"], int(step)
 
 
-def train_cost(run_dir: Path) -> dict[str, Any]:
+def train_cost(run_dir: Path, deferred: dict | None = None) -> dict[str, Any]:
     """Throughput and time of every session of a run (`run_info.json`, `metrics.jsonl`). A session
     whose program several cells shared counts its time once per cell in `wall_s`/`compile_s`,
     and divided among the cells in `*_share_s` and `device_hours`, so that sums over cells are
-    the device's time."""
+    the device's time. `deferred`: a batched evaluation after training, counted the same way."""
     info = json.loads((run_dir / "run_info.json").read_text())
     sessions = info.get("sessions", [])
     rows = read_metrics(run_dir)
@@ -106,6 +106,21 @@ def train_cost(run_dir: Path) -> dict[str, Any]:
     eval_s = sum(r.get("eval/seconds") or 0.0 for r in rows)
     device = info.get("device", {})
     shared = [s["runs_in_program"] for s in sessions if s.get("runs_in_program")]
+    extra = {}
+    if deferred is not None:
+        t, share = deferred["timing"], deferred["share"]
+        run_s += t["run_s"]
+        compile_s += t["compile_s"]
+        eval_s += t["run_s"]
+        run_share += t["run_s"] * share
+        compile_share += t["compile_s"] * share
+        extra["deferred_eval"] = {
+            "steps": [int(x) for x in deferred["evaluated_steps"]],
+            "compile_s": round(t["compile_s"], 3),
+            "run_s": round(t["run_s"], 3),
+            "programs": t.get("programs", 1),
+            "share": round(share, 4),
+        }
     return {
         "train_iterations_per_s": float(np.median(its)) if its else None,
         "wall_s": round(run_s, 3),  # training + evaluations, without compiling
@@ -123,6 +138,7 @@ def train_cost(run_dir: Path) -> dict[str, Any]:
         "runs_in_program": max(shared) if shared else None,
         "shared_with": sorted({o for s in sessions for o in s.get("shared_with", [])}),
         "parallel": sessions[-1].get("parallel") if sessions else None,
+        **extra,
     }
 
 
@@ -198,10 +214,22 @@ def _common(cell: Cell, cfg_dict: dict, sampling: dict | None) -> dict[str, Any]
 
 
 def train_summary(
-    cell: Cell, cfg, run_dir: Path, sampling: dict | None, data: dict | None
+    cell: Cell,
+    cfg,
+    run_dir: Path,
+    sampling: dict | None,
+    data: dict | None,
+    deferred: dict | None = None,
 ) -> dict[str, Any]:
-    """Summary of a finished training run (`cfg`: its resolved RunConfig)."""
-    steps, history, _ = eval_history(run_dir)
+    """Summary of a finished training run (`cfg`: its resolved RunConfig). `deferred`: the
+    runner's batched evaluation of its checkpoints (`runner._deferred_evaluation`), which gives
+    the history and adds its share of that program's time to the cost."""
+    if deferred is None:
+        steps, history, _ = eval_history(run_dir)
+        cost = train_cost(run_dir)
+    else:
+        steps, history = deferred["steps"], deferred["history"]
+        cost = train_cost(run_dir, deferred)
     h = np.asarray(history, np.float64).reshape(len(steps), -1)
     cfg_dict = cfg.to_dict()
     return {
@@ -213,7 +241,7 @@ def train_summary(
         "oms": seed_stats(em.oms(h)),
         "rat_window": em.RAT_WINDOW,
         "dataset_info": data,
-        "cost": train_cost(run_dir),
+        "cost": cost,
         "run_dir": str(run_dir),
         "config": cfg_dict,
     }

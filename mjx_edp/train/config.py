@@ -59,6 +59,11 @@ class EvalSection:
     backend: str = "auto"  # "auto" | "mjx" | "c"
     at_start: bool = False  # also evaluate the untrained policy at step 0
     policy_block: int | None = None  # episodes per policy call; None -> 25 on CPU, all on GPU
+    # Skip the loop's evaluations and only keep their checkpoints, to evaluate them all at once
+    # afterwards in one batched program (`eval.batch`; the experiments runner does this, with
+    # the same keys, so the same scores): on a GPU an evaluation of a few hundred episodes is
+    # latency-bound, and one of every checkpoint costs little more than one of a single one.
+    deferred: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -238,6 +243,7 @@ class RunConfig:
         d["train"].pop("steps")
         d["eval"].pop("backend")  # how evaluation runs (C on CPU, MJX on GPU), not what it is
         d["eval"].pop("policy_block")
+        d["eval"].pop("deferred")  # when the checkpoints are evaluated, not how
         for key in ("run_dir", "runs_root", "name", "progress", "parallel"):
             d.pop(key)
         return d

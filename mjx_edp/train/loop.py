@@ -153,7 +153,12 @@ def train_cells(
         return parallel.shard(args, eval_mesh, parallel.SEEDS)
 
     chunk_fn, t_chunk = _timed_compile(jit_chunk, ts, data)
-    eval_fn, t_eval = _timed_compile(over_policies(evaluate, eval_mesh), *eval_args(0))
+    deferred = cfg.eval.deferred  # checkpoints only; evaluated after training
+    eval_fn, t_eval = (
+        (None, 0.0)
+        if deferred
+        else (_timed_compile(over_policies(evaluate, eval_mesh), *eval_args(0)))
+    )
     session = {
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "from_step": int(ts.step),
@@ -195,7 +200,7 @@ def train_cells(
     bar = _progress(cfg, step, len(records)) if primary else None
     last_score = None
     try:
-        if step == 0 and cfg.eval.at_start and not records[0].history_steps:
+        if step == 0 and cfg.eval.at_start and not deferred and not records[0].history_steps:
             for r, m in zip(records, run_eval(0), strict=True):
                 r.write(0, m)
         while step < cfg.train.steps:
@@ -216,7 +221,7 @@ def train_cells(
             ]
             for row in rows:
                 row["train/iterations_per_s"] = cfg.train.chunk / dt
-            if step % cfg.eval.every == 0 or step == cfg.train.steps:
+            if not deferred and (step % cfg.eval.every == 0 or step == cfg.train.steps):
                 for row, m in zip(rows, run_eval(step), strict=True):
                     row.update(m)
                 last_score = np.mean([row["eval/normalized_score"] for row in rows])
