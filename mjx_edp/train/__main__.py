@@ -40,6 +40,8 @@ def main(cfg: DictConfig) -> None:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     print(f"run directory: {run_dir}")
+    if config.eval.deferred:  # the loop only kept the checkpoints
+        print(f"evaluations deferred: `python -m mjx_edp.eval run={run_dir}` evaluates them all")
 
 
 if __name__ == "__main__":
