@@ -42,14 +42,27 @@ from mjx_edp.experiments.tables import select
 print(" ".join(sorted({c.dataset for c in select(sys.argv[1], sys.argv[2:])})))
 ' "$TABLE" "${ONLY[@]}")
 echo "datasets: $DATASETS" | log
-for d in $DATASETS; do  # a warm machine keeps its cache from the last call
-  if ! python3 -c 'import sys; from mjx_edp.data import registry; registry.locate(sys.argv[1])' \
-    "$d" 2>/dev/null; then
-    (JAX_PLATFORMS=cpu python3 -m mjx_edp.data generate "$d" --backend c 2>&1 \
-      | tail -n 2 | log) &
-  fi
+generate() {  # generate DATASET... in parallel (a warm machine keeps its cache from the last call)
+  for d in "$@"; do
+    if ! python3 -c 'import sys; from mjx_edp.data import registry; registry.locate(sys.argv[1])' \
+      "$d" 2>/dev/null; then
+      (JAX_PLATFORMS=cpu python3 -m mjx_edp.data generate "$d" --backend c 2>&1 \
+        | tail -n 2 | log) &
+    fi
+  done
+  wait
+}
+# medium-expert is medium then expert: generate both halves in parallel with the rest, then
+# medium-expert reuses them from the cache (`generate._cached_part`)
+FIRST=() SECOND=()
+for d in $DATASETS; do
+  case $d in
+    *-medium-expert) FIRST+=("${d%-medium-expert}-medium" "${d%-medium-expert}-expert"); SECOND+=("$d") ;;
+    *) FIRST+=("$d") ;;
+  esac
 done
-wait
+generate $(printf '%s\n' "${FIRST[@]}" | sort -u)
+[ ${#SECOND[@]} -gt 0 ] && generate "${SECOND[@]}"
 JAX_PLATFORMS=cpu python3 - $DATASETS <<'EOF' 2>&1 | log
 import sys
 from mjx_edp.data.__main__ import info

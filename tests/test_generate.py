@@ -213,6 +213,17 @@ def test_policy_recipes_end_to_end(tmp_path, monkeypatch):
     # medium-expert is the medium dataset then the expert dataset, generated with the same seed.
     np.testing.assert_array_equal(me["observations"][:600], med["observations"])
     np.testing.assert_array_equal(me["observations"][600:], exp["observations"])
+    # A cached half that generating would reproduce exactly is reused, and gives the same data;
+    # one of another size (or seed, policy, backend, ...) is not.
+    monkeypatch.setenv("MJX_EDP_DATA_DIR", str(tmp_path / "cache"))
+    gen.generate_dataset("hopper-medium", transitions=600, **kw)
+    again, meta2 = gen.generate_arrays("hopper-medium-expert", transitions=1200, **kw)
+    assert meta2["provenance"]["reused_from_cache"] == "hopper-medium"
+    assert set(again) == set(me)
+    for k in me:
+        np.testing.assert_array_equal(again[k], np.asarray(me[k], again[k].dtype))
+    _, meta3 = gen.generate_arrays("hopper-medium-expert", transitions=1000, **kw)
+    assert "reused_from_cache" not in meta3["provenance"]
     # MuJoCo C recipes run their policy on the CPU wherever they run (the same sample as here)
     assert meta["generator"]["backend"] == "c" and gen.policy_device("c").platform == "cpu"
     assert meta["generator"]["policy_device"].startswith("cpu:")

@@ -74,6 +74,10 @@ def device_name() -> str:
     return f"{d.platform}:{getattr(d, 'device_kind', d.platform)} x{jax.device_count()}"
 
 
+def device_label(d) -> str:
+    return f"{d.platform}:{getattr(d, 'device_kind', d.platform)}"
+
+
 def policy_device(backend: str):
     """Where a recipe's policy runs: with MuJoCo C physics (`c`) always on the CPU, so that
     `c` data is the same on a GPU machine as on a CPU one. The episodes are chaotic: a GPU
@@ -226,21 +230,79 @@ def _locomotion(name, env_name, quality, n, seed, num_envs, backend, progress, o
         }
         return data, provenance
     if quality == "medium-expert":
-        parts, prov = [], {}
+        parts, prov, reused = [], {}, []
         for i, q in enumerate(("medium", "expert")):
             size = n // 2 if i == 0 else n - n // 2
-            d, p = _locomotion(
-                f"{env_name}-{q}", env_name, q, size, seed, num_envs, backend, progress, overrides
-            )
+            part = f"{env_name}-{q}"
+            cached = _cached_part(part, size, seed, num_envs, backend, provenance["env_config"])
+            if cached is not None:
+                d, p = cached
+                reused.append(part)
+            else:
+                d, p = _locomotion(
+                    part, env_name, q, size, seed, num_envs, backend, progress, overrides
+                )
             parts.append(d)
             prov[q] = p["policy"]
-        data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        keys = [k for k in parts[0] if all(k in p for p in parts)]
+        data = {k: np.concatenate([p[k] for p in parts]) for k in keys}
         provenance["policy"] = prov
         provenance["note"] = "medium then expert, each generated as its own dataset with this seed"
+        if reused:
+            provenance["reused_from_cache"] = ", ".join(reused)
         return data, provenance
     if quality == "medium-replay":
         return _medium_replay(name, env, env_name, n, seed, num_envs, progress, provenance)
     raise ValueError(quality)
+
+
+def _cached_part(name, n, seed, num_envs, backend, env_config):
+    """(arrays, provenance) of dataset `name` from our cache when that file is exactly what
+    generating it here would produce (generator version, seed, size, lanes, backend, policy
+    device, env config and policy file), else None: medium-expert then costs only the half that
+    is not there yet (`scripts/results_gpu.sh` generates the halves in parallel first)."""
+    from mjx_edp.data.d4rl import open_hdf5, read_d4rl, read_metadata
+    from mjx_edp.data.generate import policy
+
+    path = registry.cache_path(name)
+    if not path.is_file():
+        return None
+    _, quality = quality_of(name)
+    want = {
+        "generator/version": GENERATOR_VERSION,
+        "generator/seed": int(seed),
+        "generator/transitions": int(n),
+        "generator/num_envs": int(num_envs),
+        "generator/backend": backend,
+        "generator/policy_device": device_label(policy_device(backend)),
+        "provenance/env_config": env_config,
+        "provenance/policy/sha256": policy.sha256(policy.policy_path(name)),
+    }
+    try:
+        with open_hdf5(path) as f:
+            meta = read_metadata(f, path)
+        if any(meta.get(k) != v for k, v in want.items()):
+            return None
+        flat = read_d4rl(path)
+    except (DatasetError, OSError, KeyError):
+        return None
+    arrays = {
+        "observations": flat.observations,
+        "actions": flat.actions,
+        "rewards": flat.rewards,
+        "terminals": flat.terminals,
+        "timeouts": flat.timeouts,
+        **flat.infos,
+    }
+    if flat.next_observations is not None:
+        arrays["next_observations"] = flat.next_observations
+    prov = {
+        "file": f"{name}.npz",
+        "sha256": meta["provenance/policy/sha256"],
+        "provenance": meta.get("provenance/policy/provenance", ""),
+    }
+    log.info("%s: reusing the cached %s (%d transitions) as its half", quality, name, n)
+    return arrays, {"policy": prov}
 
 
 def replay_shares(steps: list[int], n: int) -> list[int]:
@@ -387,7 +449,7 @@ def generate_arrays(
             "num_envs": int(num_envs),
             "backend": backend,
             "device": device_name(),
-            "policy_device": f"{device.platform}:{getattr(device, 'device_kind', device.platform)}",
+            "policy_device": device_label(device),
             "git_revision": _git_revision(),
             "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
             "seconds": round(time.perf_counter() - t0, 3),
