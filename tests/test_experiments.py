@@ -542,6 +542,14 @@ def test_group_datasets_trains_one_program(workspace, iql_run, tmp_path, monkeyp
     np.testing.assert_allclose(got[0]["eval_per_seed"], solo["eval_per_seed"], rtol=1e-4)
     assert solo["cost"]["runs_in_program"] == 2 and solo["cost"]["shared_with"] == []
     assert runner.run(cells, s, echo=lambda _: None).skipped == [c.key for c in cells]
+    # Deferred: both datasets' checkpoints in one evaluation program, the loop's scores.
+    d = settings(tmp_path / "deferred", group_datasets=True, deferred_eval=True)
+    assert runner.run(cells, d, echo=lambda _: None).done == [c.key for c in cells]
+    for c, loop in zip(cells, got, strict=True):
+        summ = json.loads(sm.summary_path(d.metrics, c).read_text())
+        np.testing.assert_allclose(summ["eval_per_seed"], loop["eval_per_seed"], atol=1e-3)
+        assert summ["cost"]["deferred_eval"]["programs"] == 1
+        assert summ["cost"]["deferred_eval"]["share"] == 0.5
 
 
 def test_a_diverged_cell_leaves_its_group(monkeypatch, tmp_path):
