@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU benchmark set, as run on one H100/H200 (results under ${OUT:-benchmarks/results}).
-#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|quick|all]
+#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|batching|quick|all]
 # `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
 # on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
 # `gen` is the 1M-transition generation benchmark plus grouped training (3 datasets x 3 seeds in
@@ -48,6 +48,12 @@ if [ "$PART" = quick ]; then  # the headline figures only, in under 5 minutes on
   train_steps 100 100
   run eval_throughput_gpu 100 benchmarks/eval_throughput.py --horizon 1000 --episodes 1000 \
     --sequential-steps 200 --repeats 1 --out "$OUT/eval_throughput_gpu.json"
+fi
+# Deferred evaluation (`--deferred-eval`): a grouped EDP-TD3 row's 10 checkpoints x 9 runs x 100
+# episodes evaluated as the loop does (10 programs) and in one; 200-step episodes (steady state).
+if [ "$PART" = batching ] || [ "$PART" = all ]; then
+  run checkpoint_batching_gpu 240 benchmarks/checkpoint_batching.py --runs 3 --horizon 200 \
+    --out "$OUT/checkpoint_batching_gpu.json"
 fi
 if [ "$PART" = gen ] || [ "$PART" = all ]; then
   # each case compiles ~60 s on a fresh machine; the JSON is written after every case

@@ -194,6 +194,26 @@ def group_table(r) -> list[str]:
     ]
 
 
+def batching_table(r) -> list[str]:
+    lo, hi = r["loop"], r["batched"]
+    return [
+        f"Checkpoint evaluation, `python benchmarks/checkpoint_batching.py` ({r['device']}; "
+        f"{r['env']} physics {r['backend']}, {r['agent']}"
+        + (f" {r['sampling']}" if r.get("sampling") else "")
+        + f"; {r['checkpoints']} checkpoints x {r['policies_per_evaluation']} policies x "
+        f"{r['episodes']} episodes x {r['horizon']} steps):",
+        "",
+        "| way | programs | seconds | env-steps/s | compile s |",
+        "|---|---:|---:|---:|---:|",
+        f"| the training loop's (one checkpoint a program) | {r['checkpoints']} | "
+        f"{lo['seconds']:.2f} | {lo['env_steps_per_s']:,.0f} | {lo['compile_s']:.1f} |",
+        f"| deferred (`--deferred-eval`, all in one) | 1 | {hi['seconds']:.2f} | "
+        f"{hi['env_steps_per_s']:,.0f} | {hi['compile_s']:.1f} |",
+        "",
+        f"Ratio of run times, loop / deferred: **{r['ratio_loop_over_batched']:.2f}x**.",
+    ]
+
+
 TABLES = (
     ("env_throughput_{}.json", env_table),
     ("env_throughput_{}_hopper.json", env_table),
@@ -205,6 +225,7 @@ TABLES = (
     ("eval_throughput_{}.json", eval_table),
     ("generate_throughput_{}.json", gen_table),
     ("grouped_training_{}.json", group_table),
+    ("checkpoint_batching_{}.json", batching_table),
 )
 
 

@@ -58,3 +58,15 @@ def test_speed_tables_render_the_committed_results(tmp_path):
     tables.update_readme(str(readme))
     assert readme.read_text() == (ROOT / "README.md").read_text()  # regenerated = committed
     assert "Grouped training" in tables.tables("cpu")
+
+
+def test_checkpoint_batching_benchmark_smoke(tmp_path):
+    """Both ways evaluate the same policies on the same episodes: the same env steps."""
+    bench = _load_script("benchmarks/checkpoint_batching.py")
+    out = tmp_path / "bench.json"
+    args = ["--agent", "td3bc", "--env", "hopper", "--checkpoints", "3", "--seeds", "2"]
+    args += ["--episodes", "4", "--horizon", "3", "--out", str(out)]
+    result = bench.main(args)
+    assert json.loads(out.read_text()) == json.loads(json.dumps(result))
+    assert result["same_env_steps"] and result["env_steps"] == 3 * 2 * 4 * 3
+    assert result["policies_per_evaluation"] == 2 and result["ratio_loop_over_batched"] > 0
