@@ -241,6 +241,7 @@ class RunConfig:
         length of the run, the machine-dependent evaluation settings, and how it is shown."""
         d = self.to_dict()
         d["train"].pop("steps")
+        d["train"].pop("keep_checkpoints")  # what is kept on disk, not what is trained
         d["eval"].pop("backend")  # how evaluation runs (C on CPU, MJX on GPU), not what it is
         d["eval"].pop("policy_block")
         d["eval"].pop("deferred")  # when the checkpoints are evaluated, not how
