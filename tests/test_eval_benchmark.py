@@ -19,13 +19,18 @@ def _load_script(relpath: str):
     return module
 
 
-def test_eval_throughput_benchmark_smoke(tmp_path):
-    bench = _load_script("benchmarks/eval_throughput.py")
+def _run_benchmark(relpath: str, args: list[str], tmp_path: Path) -> dict:
+    """`main(args --out FILE)` of a benchmark script; what it returns is what it wrote."""
     out = tmp_path / "bench.json"
-    args = ["--episodes", "3,6", "--horizon", "3", "--candidates", "2", "--nfe", "3"]
-    args += ["--sequential-steps", "5", "--repeats", "1", "--out", str(out)]
-    result = bench.main(args)
+    result = _load_script(relpath).main([*args, "--out", str(out)])
     assert json.loads(out.read_text()) == json.loads(json.dumps(result))
+    return result
+
+
+def test_eval_throughput_benchmark_smoke(tmp_path):
+    args = ["--episodes", "3,6", "--horizon", "3", "--candidates", "2", "--nfe", "3"]
+    args += ["--sequential-steps", "5", "--repeats", "1"]
+    result = _run_benchmark("benchmarks/eval_throughput.py", args, tmp_path)
     assert [r["episodes"] for r in result["batched"]] == [3, 6]
     assert result["sequential"]["env_steps"] == 5 and result["policy_flops"] > 0
     for row in result["batched"]:
@@ -62,11 +67,8 @@ def test_speed_tables_render_the_committed_results(tmp_path):
 
 def test_checkpoint_batching_benchmark_smoke(tmp_path):
     """Both ways evaluate the same policies on the same episodes: the same env steps."""
-    bench = _load_script("benchmarks/checkpoint_batching.py")
-    out = tmp_path / "bench.json"
     args = ["--agent", "td3bc", "--env", "hopper", "--checkpoints", "3", "--seeds", "2"]
-    args += ["--episodes", "4", "--horizon", "3", "--out", str(out)]
-    result = bench.main(args)
-    assert json.loads(out.read_text()) == json.loads(json.dumps(result))
+    args += ["--episodes", "4", "--horizon", "3"]
+    result = _run_benchmark("benchmarks/checkpoint_batching.py", args, tmp_path)
     assert result["same_env_steps"] and result["env_steps"] == 3 * 2 * 4 * 3
     assert result["policies_per_evaluation"] == 2 and result["ratio_loop_over_batched"] > 0

@@ -87,8 +87,9 @@ class Settings:
     overrides: tuple[tuple[str, Any], ...] = ()  # RunConfig keys, dotted: ("train.chunk", 10)
     generate: bool = False  # generate missing datasets instead of skipping their cells
     # Physics of that generation: None -> the generator's default (MJX on a GPU); "c" (MuJoCo C,
-    # the policy on the CPU) makes the datasets of docs/datasets.md on a CPU machine; on another
-    # check with `report.check_datasets` (the sample can differ where floating point does).
+    # the policy on the CPU) makes the datasets of docs/datasets.md on a CPU machine; elsewhere
+    # the sample can differ where floating point does (`scripts/results_gpu.sh` checks it, and
+    # `report.dataset_deviations` lists the cells trained on another sample).
     generate_backend: str | None = None
     progress: bool = True  # training progress bars
     # Seconds; past it no cell starts, and a training run stops right after its next checkpoint
@@ -478,8 +479,9 @@ def _deferred_evaluation(cfgs: list[RunConfig]) -> dict[int, dict]:
     """Finished runs whose evaluation history lacks some of `eval_steps` (trained with
     `eval.deferred`, or a kill between training and this): those checkpoints of every such run,
     in one batched evaluation (one program per `batch.program_key`), with the training run's own
-    evaluation keys. {index in cfgs: {"steps", "history", "timing", "share"}}; the history is
-    the run's complete one, (evaluations, seeds)."""
+    evaluation keys. {index in cfgs: {"steps", "history", "timing", "share", "evaluated_steps"}};
+    the history is the run's complete one, (evaluations, seeds); `timing` is the whole call's,
+    `share` this run's part of it."""
     todo = []
     for i, cfg in enumerate(cfgs):
         done, history, _ = sm.eval_history(Path(cfg.run_dir))

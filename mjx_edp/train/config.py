@@ -61,8 +61,9 @@ class EvalSection:
     policy_block: int | None = None  # episodes per policy call; None -> 25 on CPU, all on GPU
     # Skip the loop's evaluations and only keep their checkpoints, to evaluate them all at once
     # afterwards in one batched program (`eval.batch`; the experiments runner does this, with
-    # the same keys, so the same scores): on a GPU an evaluation of a few hundred episodes is
-    # latency-bound, and one of every checkpoint costs little more than one of a single one.
+    # the same keys, so the same scores): fewer, larger programs for a GPU, where the loop's
+    # evaluations of a few hundred episodes are latency-bound (benchmarks/checkpoint_batching.py;
+    # on CPU it gains nothing).
     deferred: bool = False
 
 

@@ -154,11 +154,9 @@ def train_cells(
 
     chunk_fn, t_chunk = _timed_compile(jit_chunk, ts, data)
     deferred = cfg.eval.deferred  # checkpoints only; evaluated after training
-    eval_fn, t_eval = (
-        (None, 0.0)
-        if deferred
-        else (_timed_compile(over_policies(evaluate, eval_mesh), *eval_args(0)))
-    )
+    eval_fn, t_eval = None, 0.0
+    if not deferred:
+        eval_fn, t_eval = _timed_compile(over_policies(evaluate, eval_mesh), *eval_args(0))
     session = {
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "from_step": int(ts.step),

@@ -70,8 +70,7 @@ def default_num_envs(backend: str) -> int:
 def device_name() -> str:
     import jax
 
-    d = jax.devices()[0]
-    return f"{d.platform}:{getattr(d, 'device_kind', d.platform)} x{jax.device_count()}"
+    return f"{device_label(jax.devices()[0])} x{jax.device_count()}"
 
 
 def device_label(d) -> str:
@@ -267,7 +266,6 @@ def _cached_part(name, n, seed, num_envs, backend, env_config):
     path = registry.cache_path(name)
     if not path.is_file():
         return None
-    _, quality = quality_of(name)
     want = {
         "generator/version": GENERATOR_VERSION,
         "generator/seed": int(seed),
@@ -301,7 +299,7 @@ def _cached_part(name, n, seed, num_envs, backend, env_config):
         "sha256": meta["provenance/policy/sha256"],
         "provenance": meta.get("provenance/policy/provenance", ""),
     }
-    log.info("%s: reusing the cached %s (%d transitions) as its half", quality, name, n)
+    log.info("medium-expert: reusing the cached %s (%d transitions) as its half", name, n)
     return arrays, {"policy": prov}
 
 
