@@ -495,6 +495,21 @@ def test_report_names_cells_trained_on_another_dataset_sample(tmp_path):
         "(docs/datasets.md: 1000000, 2650, 29.4); cells EDP-TD3, TD3+BC, run on NVIDIA H200"
     ]
     assert report.dataset_deviations({t: {} for t in report.TABLES}, doc) == []
+    # the tables mark those cells (and Table 6's evaluation of their checkpoints) with a dagger;
+    # the behaviour column stays docs/datasets.md's sample
+    rat = {"mean": 40.0, "std": 1.0, "per_seed": [39.0, 41.0]}
+    for s in sums["locomotion"].values():
+        s.update(rat=rat, oms=rat)
+    sums["table6"] = {"walker2d-medium__td3bc_eas": {"dataset": "walker2d-medium", "rat": rat}}
+    assert report.behaviour_scores(sums, md)["walker2d-medium"] == 29.4
+    other = report.other_sample_cells(sums, doc)
+    assert other == {("walker2d-medium", "td3bc"), ("walker2d-medium", "edp_td3")}
+    behaviour = report.behaviour_scores(sums, md)
+    text = "\n".join(report.table5_section(sums, "locomotion", behaviour, other))
+    text += "\n".join(report.table6_section(sums, other))
+    assert "| walker2d-medium | 29.4 | TD3+BC | 40.0 ± 1.0 † | 40.0 ± 1.0 † |" in text
+    assert "| hopper-medium | 34.4 | TD3+BC | 40.0 ± 1.0 | 40.0 ± 1.0 |" in text
+    assert "| walker2d-medium | 40.0 ± 1.0 † | 40.0 ± 1.0 † | 40.0 ± 1.0 † |" in text
 
 
 def test_summary_numbers_use_eval_metrics():

@@ -30,6 +30,7 @@ from mjx_edp.experiments.tables import (
 )
 
 DASH = "—"
+OTHER_SAMPLE = "†"  # marks a cell trained on another sample of its dataset
 Summaries = dict[str, dict[str, dict]]  # table -> cell key -> summary
 
 
@@ -75,15 +76,36 @@ def documented_datasets(datasets_md: str | Path | None) -> dict[str, dict]:
 
 
 def behaviour_scores(sums: Summaries, datasets_md: str | Path | None) -> dict[str, float]:
-    """Normalized score of each dataset's own episodes: from the summaries, else the committed
-    dataset table's `normalized` column."""
-    out = {k: v["normalized"] for k, v in documented_datasets(datasets_md).items()}
+    """Normalized score of each dataset's own episodes: the committed dataset table's
+    `normalized` column, else (a dataset it lacks) the summaries'. The table's sample is the one
+    the cells use but for those `dataset_deviations` lists, which give their own sample's score."""
+    out: dict[str, float] = {}
     for table in sums.values():
         for s in table.values():
             info = s.get("dataset_info") or {}
             if info.get("normalized_score") is not None:
                 out[s["dataset"]] = float(info["normalized_score"])
+    out.update({k: v["normalized"] for k, v in documented_datasets(datasets_md).items()})
     return out
+
+
+def _other_sample(s: dict, documented: dict[str, dict]) -> bool:
+    """Whether a training cell used another sample of its dataset than docs/datasets.md's."""
+    info, doc = s.get("dataset_info") or {}, documented.get(s["dataset"])
+    if doc is None or not info:
+        return False
+    return (info.get("transitions"), info.get("episodes")) != (doc["transitions"], doc["episodes"])
+
+
+def other_sample_cells(sums: Summaries, documented: dict[str, dict]) -> set[tuple[str, str]]:
+    """(dataset, training algo) of the training cells on another sample: the tables mark them,
+    and the evaluation cells of their checkpoints (Table 6's EAS, the ablations)."""
+    return {
+        (s["dataset"], s["algo"])
+        for table in ("locomotion", "antmaze")
+        for s in _own(sums, table)
+        if _other_sample(s, documented)
+    }
 
 
 def dataset_deviations(sums: Summaries, documented: dict[str, dict]) -> list[str]:
@@ -94,14 +116,9 @@ def dataset_deviations(sums: Summaries, documented: dict[str, dict]) -> list[str
     samples: dict[tuple, list[str]] = {}
     for table in ("locomotion", "antmaze"):
         for s in _own(sums, table):
-            info, doc = s.get("dataset_info") or {}, documented.get(s["dataset"])
-            if doc is None or not info:
+            if not _other_sample(s, documented):
                 continue
-            if (info.get("transitions"), info.get("episodes")) == (
-                doc["transitions"],
-                doc["episodes"],
-            ):
-                continue
+            info = s["dataset_info"]
             key = (s["dataset"], info.get("transitions"), info.get("episodes"))
             key += (info.get("normalized_score"), (s.get("cost") or {}).get("device_kind"))
             samples.setdefault(key, []).append(ALGO_LABELS.get(s["algo"], s["algo"]))
@@ -164,17 +181,26 @@ def protocol_section(sums: Summaries, documented: dict[str, dict] | None = None)
     if deviations:
         lines += [
             "",
-            "Datasets: these training cells (and the evaluations of their checkpoints) used "
-            "another sample of the dataset's recipe than the "
+            "Datasets: these training cells used another sample of the dataset's recipe than the "
             "one `docs/datasets.md` measures (same recipe, policy and seed; generated where the "
-            "behaviour policy's floating point differed, so the chaotic episodes diverge; the "
-            "*behaviour data* column shows the sample the cells used):",
+            "behaviour policy's floating point differed, so the chaotic episodes diverge); the "
+            f"tables mark them and the evaluations of their checkpoints with {OTHER_SAMPLE}, and "
+            "the *behaviour data* column is docs/datasets.md's sample:",
             *deviations,
         ]
     return lines
 
 
-def table5_section(sums: Summaries, table: str, behaviour: dict[str, float]) -> list[str]:
+def _mark(value: str, other: bool) -> str:
+    return f"{value} {OTHER_SAMPLE}" if other and value != DASH else value
+
+
+def table5_section(
+    sums: Summaries,
+    table: str,
+    behaviour: dict[str, float],
+    other: set[tuple[str, str]] = frozenset(),
+) -> list[str]:
     datasets = LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS
     algos = LOCOMOTION_ALGOS if table == "locomotion" else ANTMAZE_ALGOS
     lines = [
@@ -186,9 +212,10 @@ def table5_section(sums: Summaries, table: str, behaviour: dict[str, float]) -> 
         for a in algos:
             s = _get(sums, table, d, a)
             ref = paper.table5(d, a) or (None, None)
+            rat, oms = (_mark(ms(s and s[k]), (d, a) in other) for k in ("rat", "oms"))
             lines.append(
                 f"| {d} | {_num(behaviour.get(d))} | {ALGO_LABELS[a]} | "
-                f"{ms(s and s['rat'])} | {ms(s and s['oms'])} | {_num(ref[0])} | {_num(ref[1])} |"
+                f"{rat} | {oms} | {_num(ref[0])} | {_num(ref[1])} |"
             )
     lines += [
         "",
@@ -218,29 +245,34 @@ def table5_section(sums: Summaries, table: str, behaviour: dict[str, float]) -> 
     return lines
 
 
-def table6_section(sums: Summaries) -> list[str]:
-    cols = (("locomotion", "td3bc"), ("table6", EAS_ALGO), ("locomotion", "edp_td3"))
-    head = " | ".join(f"{ALGO_LABELS[a]} (ours)" for _, a in cols)
-    ref_head = " | ".join(f"{ALGO_LABELS[a]} ({paper.D4RL_LABEL})" for _, a in cols)
+def table6_section(sums: Summaries, other: set[tuple[str, str]] = frozenset()) -> list[str]:
+    # (table, algo, the training cell whose checkpoints it evaluates)
+    cols = (
+        ("locomotion", "td3bc", "td3bc"),
+        ("table6", EAS_ALGO, "td3bc"),
+        ("locomotion", "edp_td3", "edp_td3"),
+    )
+    head = " | ".join(f"{ALGO_LABELS[a]} (ours)" for _, a, _ in cols)
+    ref_head = " | ".join(f"{ALGO_LABELS[a]} ({paper.D4RL_LABEL})" for _, a, _ in cols)
     lines = [f"| dataset | {head} | {ref_head} |", "|---|" + "---:|" * 6]
-    ours: dict[str, list[float]] = {a: [] for _, a in cols}
+    ours: dict[str, list[float]] = {a: [] for _, a, _ in cols}
     for d in LOCOMOTION_DATASETS:
         cells = []
-        for t, a in cols:
+        for t, a, source in cols:
             s = _get(sums, t, d, a)
-            cells.append(ms(s and s["rat"]))
+            cells.append(_mark(ms(s and s["rat"]), (d, source) in other))
             if s is not None:
                 ours[a].append(s["rat"]["mean"])
-        refs = [_num(paper.TABLE6[d][a]) for _, a in cols]
+        refs = [_num(paper.TABLE6[d][a]) for _, a, _ in cols]
         lines.append(f"| {d} | {' | '.join(cells)} | {' | '.join(refs)} |")
     n = len(LOCOMOTION_DATASETS)
-    avg = [_num(np.mean(ours[a])) if len(ours[a]) == n else DASH for _, a in cols]
-    ref_avg = [_num(np.mean([paper.TABLE6[d][a] for d in LOCOMOTION_DATASETS])) for _, a in cols]
+    avg = [_num(np.mean(ours[a])) if len(ours[a]) == n else DASH for _, a, _ in cols]
+    ref_avg = [_num(np.mean([paper.TABLE6[d][a] for d in LOCOMOTION_DATASETS])) for _, a, _ in cols]
     lines.append(f"| **average** | {' | '.join(avg)} | {' | '.join(ref_avg)} |")
     return lines
 
 
-def ablation_section(sums: Summaries) -> list[str]:
+def ablation_section(sums: Summaries, other: set[tuple[str, str]] = frozenset()) -> list[str]:
     lines: list[str] = []
     for title, values, name in (
         ("Policy scaling tau (C.4, Fig. 6)", POLICY_SCALES, tau_name),
@@ -253,7 +285,13 @@ def ablation_section(sums: Summaries) -> list[str]:
             "|---|" + "---:|" * len(values),
         ]
         for d in LOCOMOTION_DATASETS:
-            row = [ms((_get(sums, "ablations", d, name(v)) or {}).get("rat")) for v in values]
+            row = [
+                _mark(
+                    ms((_get(sums, "ablations", d, name(v)) or {}).get("rat")),
+                    (d, "edp_td3") in other,
+                )  # fmt: skip
+                for v in values
+            ]
             lines.append(f"| {d} | " + " | ".join(row) + " |")
         lines.append("")
     return lines
@@ -372,6 +410,7 @@ def render(
     documented: dict[str, dict] | None = None,
 ) -> str:
     figures = figures or {}
+    other = other_sample_cells(sums, documented or {})
     measured = sum(_count(sums, t)[0] for t in TABLES)
     total = sum(_count(sums, t)[1] for t in TABLES)
     written = sorted(s.get("written", "") for t in TABLES for s in _own(sums, t))
@@ -404,17 +443,17 @@ def render(
         "",
         "## Table 5: gym locomotion",
         "",
-        *table5_section(sums, "locomotion", behaviour),
+        *table5_section(sums, "locomotion", behaviour, other),
         "",
         "The paper gives no OMS for TD3+BC (its RAT is Table 6's) and no diffusion-BC row.",
         "",
         "## Table 5: ant-maze",
         "",
-        *table5_section(sums, "antmaze", behaviour),
+        *table5_section(sums, "antmaze", behaviour, other),
         "",
         "## Table 6 analogue: TD3+BC, TD3+BC with EAS at evaluation, EDP-TD3 (RAT)",
         "",
-        *table6_section(sums),
+        *table6_section(sums, other),
         "",
         "TD3+BC + EAS: the TD3+BC runs' last 10 checkpoints evaluated with EAS over "
         "`sampling.num_candidates` candidates (50 unless the summaries say otherwise): pi(s) "
@@ -429,7 +468,7 @@ def render(
         "The paper shows these only as figures (best at tau = 1; zero initial noise best in "
         "most cases).",
         "",
-        *ablation_section(sums),
+        *ablation_section(sums, other),
         "## Learning curves",
         "",
     ]
