@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU benchmark set, as run on one H100/H200 (results under ${OUT:-benchmarks/results}).
-#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|batching|quick|all]
+#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|batching|determinism|quick|all]
 # `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
 # on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
 # `gen` is the 1M-transition generation benchmark plus grouped training (3 datasets x 3 seeds in
@@ -54,6 +54,11 @@ fi
 if [ "$PART" = batching ] || [ "$PART" = all ]; then
   run checkpoint_batching_gpu 240 benchmarks/checkpoint_batching.py --runs 3 --horizon 200 \
     --out "$OUT/checkpoint_batching_gpu.json"
+fi
+# Bitwise reproducibility of MJX rollouts (two identical calls) with and without XLA's
+# deterministic ops, 300 episodes x 1000 steps per env (two processes: ~6 compiles of ~45 s).
+if [ "$PART" = determinism ] || [ "$PART" = all ]; then
+  run determinism_gpu 420 benchmarks/determinism.py --horizon 1000 --out "$OUT/determinism_gpu.json"
 fi
 if [ "$PART" = gen ] || [ "$PART" = all ]; then
   # each case compiles ~60 s on a fresh machine; the JSON is written after every case

@@ -72,3 +72,15 @@ def test_checkpoint_batching_benchmark_smoke(tmp_path):
     result = _run_benchmark("benchmarks/checkpoint_batching.py", args, tmp_path)
     assert result["same_env_steps"] and result["env_steps"] == 3 * 2 * 4 * 3
     assert result["policies_per_evaluation"] == 2 and result["ratio_loop_over_batched"] > 0
+
+
+@pytest.mark.slow
+def test_determinism_benchmark_smoke(tmp_path):
+    """Both modes run in their own process; on CPU two identical calls agree to the bit."""
+    args = ["--envs", "hopper", "--envs-per-call", "4", "--horizon", "3"]
+    result = _run_benchmark("benchmarks/determinism.py", args, tmp_path)
+    row = result["envs"]["hopper"]
+    for mode in ("default", "deterministic"):
+        assert row[mode]["episodes"] == 4 and row[mode]["episodes_differing"] == 0
+        assert row[mode]["max_qpos_diff"] == 0.0 and row[mode]["steps_per_s"] > 0
+    assert row["speed_ratio"] > 0

@@ -665,3 +665,25 @@ def test_session_time_of_a_killed_session_is_estimated_from_its_metrics():
     assert sm.session_seconds(sessions, rows) == [100 / 10 + 100 / 10 + 5.0, 7.0]
     # The last session killed too: all its rows count.
     assert sm.session_seconds([{"from_step": 200}], rows) == [20.0]
+
+
+def test_report_checks_that_one_sampler_evaluated_twice_agrees():
+    """The ablation cells tau = 1 and noise 1 are one sampler: the report says where they differ."""
+    from mjx_edp.experiments.tables import noise_name, tau_name
+
+    def cell(scores, device="cpu"):
+        rat = {"mean": float(np.mean(scores)), "std": 0.0, "per_seed": []}
+        return {"scores_per_seed": scores, "rat": rat, "cost": {"device_kind": device}}
+
+    sums = {t: {} for t in report.TABLES}
+    sums["ablations"] = {
+        f"hopper-medium__{tau_name(1.0)}": cell([[30.0, 31.0]]),
+        f"hopper-medium__{noise_name(1.0)}": cell([[30.0, 31.0]]),
+    }
+    assert report.same_sampler_check(sums)[0].startswith("tau = 1 and noise 1 (one sampler")
+    sums["ablations"][f"walker2d-medium__{tau_name(1.0)}"] = cell([[26.0, 27.0]], "H100")
+    sums["ablations"][f"walker2d-medium__{noise_name(1.0)}"] = cell([[26.0, 36.0]], "H100")
+    text = report.same_sampler_check(sums)[0]
+    assert "equal to the bit on hopper-medium; different on walker2d-medium (H100" in text
+    assert "up to 9.0 apart" in text
+    assert report.same_sampler_check({t: {} for t in report.TABLES}) == []

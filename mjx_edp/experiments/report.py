@@ -294,7 +294,44 @@ def ablation_section(sums: Summaries, other: set[tuple[str, str]] = frozenset())
             ]
             lines.append(f"| {d} | " + " | ".join(row) + " |")
         lines.append("")
-    return lines
+    return lines + same_sampler_check(sums)
+
+
+def same_sampler_check(sums: Summaries) -> list[str]:
+    """tau = 1 and noise 1 are one sampler, evaluated twice with the same keys in one program:
+    where their scores differ, the evaluation itself is not reproducible on that device."""
+    same, differ = [], []
+    for d in LOCOMOTION_DATASETS:
+        a, b = (_get(sums, "ablations", d, n) for n in (tau_name(1.0), noise_name(1.0)))
+        if a is None or b is None:
+            continue
+        if a.get("scores_per_seed") == b.get("scores_per_seed"):
+            same.append(d)
+        else:
+            x, y = (np.asarray(s["scores_per_seed"], float) for s in (a, b))
+            differ.append(
+                f"{d} ({a['cost'].get('device_kind')}: RAT {_num(a['rat']['mean'])} vs "
+                f"{_num(b['rat']['mean'])}, per checkpoint and seed up to "
+                f"{_num(np.abs(x - y).max())} apart)"
+            )
+    if not differ:
+        return (
+            [
+                f"tau = 1 and noise 1 (one sampler, the same keys) agree to the bit on {len(same)} "
+                "datasets.",
+                "",
+            ]  # fmt: skip
+            if same
+            else []
+        )
+    return [
+        "tau = 1 and noise 1 are one sampler evaluated twice with the same keys in one program: "
+        f"equal to the bit on {', '.join(same) or 'no dataset'}; different on "
+        f"{'; '.join(differ)}. There the evaluation is not bitwise reproducible: MJX physics on "
+        "the GPU (suspected: its scatter-adds of contact forces), measured by "
+        "`benchmarks/determinism.py`; a chaotic env turns the last bit into another episode.",
+        "",
+    ]
 
 
 def cost_section(sums: Summaries) -> list[str]:
