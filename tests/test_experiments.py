@@ -589,21 +589,27 @@ def test_a_diverged_cell_leaves_its_group(monkeypatch, tmp_path):
 
 @pytest.mark.slow
 def test_antmaze_cell_and_trajectory_plot(tmp_path, monkeypatch):
-    """A tiny ant-maze training cell, its learning curve, and the trajectory plot of its last
-    checkpoint (ant-maze programs take minutes to compile on CPU: slow)."""
+    """Two tiny ant-maze training cells of one maze as the GPU runs them (one program, deferred
+    evaluation), a learning curve, and the trajectory plot of a last checkpoint (ant-maze
+    programs take minutes to compile on CPU: slow)."""
     from mjx_edp.experiments import figures
 
     data = tmp_path / "data"
-    write_tiny_dataset(data / "antmaze-umaze.hdf5", env_name="ant_maze", episodes=4, horizon=30)
+    for name in ("antmaze-umaze", "antmaze-umaze-diverse"):
+        write_tiny_dataset(data / f"{name}.hdf5", env_name="ant_maze", episodes=4, horizon=30)
     monkeypatch.setenv("MJX_EDP_DATA_DIR", str(data))
     monkeypatch.setenv("D4RL_DATASET_DIR", str(tmp_path / "no-d4rl"))
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "no-minari"))
-    s = settings(tmp_path, steps=20, eval_every=20, episodes=2)
-    cells = tables.select("antmaze", ["antmaze-umaze", "edp_iql"])
+    s = settings(
+        tmp_path, steps=20, eval_every=20, episodes=2, group_datasets=True, deferred_eval=True
+    )
+    cells = tables.select("antmaze", ["antmaze-umaze", "antmaze-umaze-diverse", "edp_iql"])
     out = runner.run(cells, s, echo=lambda _: None)
-    assert out.done == ["antmaze-umaze__edp_iql"]
+    assert sorted(out.done) == ["antmaze-umaze-diverse__edp_iql", "antmaze-umaze__edp_iql"]
     summ = json.loads(sm.summary_path(s.metrics, cells[0]).read_text())
     assert summ["family"] == "antmaze" and summ["config"]["env"]["name"] == "ant_maze"
+    assert summ["config"]["eval"]["deferred"] and summ["cost"]["runs_in_program"] == 4
+    assert all(0.0 <= x <= 100.0 for x in summ["rat"]["per_seed"])  # 100 x success rate
     png = figures.trajectories(Path(s.root) / cells[0].key, tmp_path / "fig", episodes=2)
     assert png.name == "trajectories_antmaze-umaze.png" and png.stat().st_size > 0
     sums = report.load_summaries(s.metrics)
