@@ -214,6 +214,27 @@ def batching_table(r) -> list[str]:
     ]
 
 
+def determinism_table(r) -> list[str]:
+    rows = []
+    for env, e in r["envs"].items():
+        a, b = e["default"], e["deterministic"]
+        rows.append(
+            f"| {env} | {a['episodes']} x {a['horizon']} | {a['episodes_differing']} | "
+            f"{a['max_return_diff']:.3g} | {b['episodes_differing']} | {a['steps_per_s']:,.0f} | "
+            f"{b['steps_per_s']:,.0f} | {e['speed_ratio']:.2f}x |"
+        )
+    return [
+        f"Bitwise reproducibility of MJX rollouts, `python benchmarks/determinism.py` "
+        f"({r['device']}; two identical calls of one compiled rollout, then the same with "
+        f"`{r['flag']}`):",
+        "",
+        "| env | episodes x steps | episodes differing | max return diff | differing, "
+        "deterministic ops | steps/s | steps/s, deterministic ops | deterministic / default |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+        *rows,
+    ]
+
+
 TABLES = (
     ("env_throughput_{}.json", env_table),
     ("env_throughput_{}_hopper.json", env_table),
@@ -226,6 +247,7 @@ TABLES = (
     ("generate_throughput_{}.json", gen_table),
     ("grouped_training_{}.json", group_table),
     ("checkpoint_batching_{}.json", batching_table),
+    ("determinism_{}.json", determinism_table),
 )
 
 
