@@ -406,6 +406,24 @@ def test_deferred_evaluation_scores_as_the_loop_does(iql_run, tmp_path):
     assert batch.program_key(other) == batch.program_key(runner.train_config(cell, d))
 
 
+def test_a_done_cell_on_another_dataset_sample_says_so(iql_run, tmp_path):
+    """A summary measured on another sample of its dataset than the local file (regenerated on
+    another device) is still done, and its status says so and how to retrain."""
+    s, cell, *_ = iql_run
+    summary = json.loads(sm.summary_path(s.metrics, cell).read_text())
+    d = dataclasses.replace(s, metrics=str(tmp_path / "metrics"))
+    path = sm.summary_path(d.metrics, cell)
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(summary))
+    assert runner.status(cell, d) == runner.Status("done", f"{summary['steps']} steps")
+    episodes = summary["dataset_info"]["episodes"]
+    summary["dataset_info"]["episodes"] = episodes + 7
+    path.write_text(json.dumps(summary))
+    st = runner.status(cell, d)
+    assert st.action == "done" and "another sample of hopper-medium" in st.detail
+    assert f"({episodes + 7} episodes vs {episodes})" in st.detail
+
+
 def test_table6_td3bc_with_eas(table6_run):
     s, out = table6_run
     assert out.done == ["hopper-medium__td3bc", "hopper-medium__td3bc_eas"] and not out.failed

@@ -44,6 +44,7 @@ conflict and nothing runs until it is resolved (move the summary away, or repeat
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import time
 from collections.abc import Callable
@@ -177,6 +178,35 @@ def _summary_diff(summary: dict, cfg: RunConfig) -> list[str]:
     return _diff(old.identity(), cfg.identity())
 
 
+@functools.lru_cache(maxsize=32)
+def _local_sample(name: str, path: str, mtime: float) -> tuple[int, int] | None:
+    """(transitions, episodes) of the local dataset, as a summary records them (once per file)."""
+    info = sm.dataset_info(name)
+    return None if info is None else (info["transitions"], info["episodes"])
+
+
+def _other_sample_note(cell: Cell, summary: dict) -> str:
+    """Where a finished training cell's summary was measured on another sample of its dataset
+    than the local file (regenerated elsewhere: another device's floating point), say so: the
+    two are not the same data, and a table mixing them is marked (`report.dataset_deviations`).
+    """
+    info = summary.get("dataset_info") or {}
+    if cell.kind != "train" or not info:
+        return ""
+    try:
+        path = data_registry.locate(cell.dataset, generate=False).path
+    except DatasetError:
+        return ""
+    local = _local_sample(cell.dataset, str(path), Path(path).stat().st_mtime)
+    theirs = (info.get("transitions"), info.get("episodes"))
+    if local is None or local == theirs:
+        return ""
+    return (
+        f"; measured on another sample of {cell.dataset} than the local file ({theirs[1]} "
+        f"episodes vs {local[1]}): move its summary away to retrain on this one"
+    )
+
+
 def status(cell: Cell, s: Settings) -> Status:
     """What running this cell now would do. Raises ExperimentError on a conflicting summary."""
     cfg = train_config(cell, s)
@@ -195,7 +225,7 @@ def status(cell: Cell, s: Settings) -> Status:
                 "(--steps/--seeds/--episodes/--eval-every/--set) or move that file away"
             )
         if old["steps"] == steps:
-            return Status("done", f"{steps} steps")
+            return Status("done", f"{steps} steps" + _other_sample_note(cell, old))
     if cell.kind == "evaluate":
         return Status("evaluate", f"{cell.source.key} checkpoints")
     try:
