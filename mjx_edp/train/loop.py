@@ -114,13 +114,16 @@ def train_cells(
     if not primary:  # the others follow process 0's choice (new run or resume)
         _sync("mjx_edp.train.run_dir")
     chosen = _choose_run_dirs(cfgs)
+    if primary:
+        for c, (d, _, _) in zip(cfgs, chosen, strict=True):
+            RunRecord.prepare(c, d)
+        _sync("mjx_edp.train.run_dir")
     resume_step = chosen[0][2]
     sampling = eval_sampling(cfg, agent)
+    # on every process after the choice: opening checkpoints is itself collective (orbax)
     records = [
         RunRecord.open(c, d, resuming) for c, (d, resuming, _) in zip(cfgs, chosen, strict=True)
     ]
-    if primary:
-        _sync("mjx_edp.train.run_dir")
 
     ts_sharding, whole = state_sharding(mesh), parallel.replicated(mesh)
     init, train_chunk = layout.make_train(agent, obs_dim, act_dim)

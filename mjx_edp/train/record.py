@@ -44,12 +44,20 @@ class RunRecord:
     def info_path(self) -> Path:
         return self.run_dir / "run_info.json"
 
-    @classmethod
-    def open(cls, cfg: RunConfig, run_dir: Path, resuming: bool) -> RunRecord:
-        """Write the run's config (process 0) and read what an earlier session recorded."""
+    @staticmethod
+    def prepare(cfg: RunConfig, run_dir: Path) -> None:
+        """Process 0: the run directory and its config, before the other processes follow its
+        choice of directory (`loop.train_cells`)."""
         if jax.process_index() == 0:
             run_dir.mkdir(parents=True, exist_ok=True)
             write_json(run_dir / rundir.CONFIG_FILE, {"config": cfg.to_dict()})
+
+    @classmethod
+    def open(cls, cfg: RunConfig, run_dir: Path, resuming: bool) -> RunRecord:
+        """Read what an earlier session recorded and open the checkpoints. Every process opens
+        every record, in the same order: orbax's CheckpointManager synchronises the processes
+        when it is created."""
+        cls.prepare(cfg, run_dir)
         info_path = run_dir / "run_info.json"
         info = json.loads(info_path.read_text()) if resuming and info_path.exists() else {}
         info.update(
