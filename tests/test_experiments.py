@@ -519,10 +519,10 @@ def test_report_names_cells_trained_on_another_dataset_sample(tmp_path):
     for s in sums["locomotion"].values():
         s.update(rat=rat, oms=rat)
     sums["table6"] = {"walker2d-medium__td3bc_eas": {"dataset": "walker2d-medium", "rat": rat}}
-    assert report.behaviour_scores(sums, md)["walker2d-medium"] == 29.4
+    behaviour = report.behaviour_scores(sums, md)
+    assert behaviour["walker2d-medium"] == 29.4
     other = report.other_sample_cells(sums, doc)
     assert other == {("walker2d-medium", "td3bc"), ("walker2d-medium", "edp_td3")}
-    behaviour = report.behaviour_scores(sums, md)
     text = "\n".join(report.table5_section(sums, "locomotion", behaviour, other))
     text += "\n".join(report.table6_section(sums, other))
     assert "| walker2d-medium | 29.4 | TD3+BC | 40.0 ± 1.0 † | 40.0 ± 1.0 † |" in text

@@ -285,11 +285,9 @@ def ablation_section(sums: Summaries, other: set[tuple[str, str]] = frozenset())
             "|---|" + "---:|" * len(values),
         ]
         for d in LOCOMOTION_DATASETS:
+            marked = (d, "edp_td3") in other  # the checkpoints these cells evaluate
             row = [
-                _mark(
-                    ms((_get(sums, "ablations", d, name(v)) or {}).get("rat")),
-                    (d, "edp_td3") in other,
-                )  # fmt: skip
+                _mark(ms((_get(sums, "ablations", d, name(v)) or {}).get("rat")), marked)
                 for v in values
             ]
             lines.append(f"| {d} | " + " | ".join(row) + " |")
@@ -314,16 +312,14 @@ def same_sampler_check(sums: Summaries) -> list[str]:
                 f"{_num(b['rat']['mean'])}, per checkpoint and seed up to "
                 f"{_num(np.abs(x - y).max())} apart)"
             )
+    if not same and not differ:
+        return []
     if not differ:
-        return (
-            [
-                f"tau = 1 and noise 1 (one sampler, the same keys) agree to the bit on {len(same)} "
-                "datasets.",
-                "",
-            ]  # fmt: skip
-            if same
-            else []
-        )
+        n = len(same)
+        return [
+            f"tau = 1 and noise 1 (one sampler, the same keys) agree to the bit on {n} datasets.",
+            "",
+        ]
     return [
         "tau = 1 and noise 1 are one sampler evaluated twice with the same keys in one program: "
         f"equal to the bit on {', '.join(same) or 'no dataset'}; different on "

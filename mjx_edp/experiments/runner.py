@@ -197,7 +197,7 @@ def _other_sample_note(cell: Cell, summary: dict) -> str:
         path = data_registry.locate(cell.dataset, generate=False).path
     except DatasetError:
         return ""
-    local = _local_sample(cell.dataset, str(path), Path(path).stat().st_mtime)
+    local = _local_sample(cell.dataset, str(path), path.stat().st_mtime)
     theirs = (info.get("transitions"), info.get("episodes"))
     if local is None or local == theirs:
         return ""

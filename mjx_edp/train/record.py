@@ -54,10 +54,9 @@ class RunRecord:
 
     @classmethod
     def open(cls, cfg: RunConfig, run_dir: Path, resuming: bool) -> RunRecord:
-        """Read what an earlier session recorded and open the checkpoints. Every process opens
-        every record, in the same order: orbax's CheckpointManager synchronises the processes
-        when it is created."""
-        cls.prepare(cfg, run_dir)
+        """Read what an earlier session recorded and open the checkpoints, after `prepare`.
+        Every process opens every record, in the same order: orbax's CheckpointManager
+        synchronises the processes when it is created."""
         info_path = run_dir / "run_info.json"
         info = json.loads(info_path.read_text()) if resuming and info_path.exists() else {}
         info.update(
