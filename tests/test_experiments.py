@@ -630,8 +630,56 @@ def test_antmaze_cell_and_trajectory_plot(tmp_path, monkeypatch):
     assert all(0.0 <= x <= 100.0 for x in summ["rat"]["per_seed"])  # 100 x success rate
     png = figures.trajectories(Path(s.root) / cells[0].key, tmp_path / "fig", episodes=2)
     assert png.name == "trajectories_antmaze-umaze.png" and png.stat().st_size > 0
+    # the deferred evaluation kept the last checkpoint's paths beside each summary
+    records = figures.committed_trajectories(s.metrics)
+    assert sorted(records) == ["antmaze-umaze", "antmaze-umaze-diverse"]
+    with np.load(records["antmaze-umaze"]) as f:
+        horizon = summ["config"]["env"]["episode_length"] or 700
+        assert f["xy"].shape == (2, -(-horizon // figures.RECORD_STRIDE), 2)
+        assert int(f["step"]) == 20
+    assert figures.plot_trajectory_record(records["antmaze-umaze"], tmp_path / "f2").is_file()
     sums = report.load_summaries(s.metrics)
     assert figures.learning_curves(sums["antmaze"], "antmaze", tmp_path / "c.png").is_file()
+
+
+def test_trajectory_record_round_trip(tmp_path):
+    """An evaluation result's last checkpoint, seed 0, first episodes: written beside the
+    summary, found by the report (EDP-IQL before EDP-TD3), and drawn over its maze."""
+    from mjx_edp.experiments import figures
+
+    rng = np.random.default_rng(0)
+    ckpts, seeds, episodes, horizon = 3, 2, 12, 9
+    res = {
+        "steps": [10, 20, 30],
+        "xy": rng.uniform(0, 8, (ckpts, seeds, episodes, horizon, 2)).astype(np.float32),
+        "goal": rng.uniform(0, 8, (ckpts, seeds, episodes, 2)).astype(np.float32),
+        "success": rng.uniform(size=(ckpts, seeds, episodes)) > 0.5,
+    }
+    rec = figures.trajectory_record(res, "antmaze-umaze", "edp_td3", "umaze")
+    n = figures.RECORD_EPISODES
+    assert rec["xy"].shape == (n, -(-horizon // figures.RECORD_STRIDE), 2)
+    np.testing.assert_allclose(rec["xy"], res["xy"][-1, 0, :n, :: figures.RECORD_STRIDE], atol=1e-2)
+    assert int(rec["step"]) == 30 and rec["success"].tolist() == res["success"][-1, 0, :n].tolist()
+    root = tmp_path / "metrics"
+    td3 = figures.trajectory_path(root / "antmaze" / "antmaze-umaze__edp_td3.json")
+    assert td3.name == "antmaze-umaze__edp_td3.trajectory.npz"
+    figures.write_trajectory(td3, rec)
+    assert figures.committed_trajectories(root) == {"antmaze-umaze": td3}
+    iql = figures.write_trajectory(
+        root / "antmaze" / "antmaze-umaze__edp_iql.trajectory.npz",
+        figures.trajectory_record(res, "antmaze-umaze", "edp_iql", "umaze"),
+    )
+    assert figures.committed_trajectories(root) == {"antmaze-umaze": iql}
+    png = figures.plot_trajectory_record(iql, tmp_path / "fig")
+    assert png.name == "trajectories_antmaze-umaze.png" and png.stat().st_size > 0
+    assert not list((root / "antmaze").glob("*.tmp*"))
+    out = tmp_path / "docs" / "RESULTS.md"
+    rc = main(["report", "--metrics", str(root), "--out", str(out), "--figures",
+               str(tmp_path / "docs" / "results"), "--datasets-md", str(tmp_path / "none.md")])  # fmt: skip
+    assert rc == 0
+    assert (
+        "![trajectories_antmaze-umaze](results/trajectories_antmaze-umaze.png)" in out.read_text()
+    )
 
 
 def test_a_summary_is_never_replaced_by_a_concurrent_one(tmp_path):

@@ -148,6 +148,10 @@ def cmd_report(args) -> int:
     sums = report.load_summaries(args.metrics)
     out = Path(args.out)
     fig_dir = Path(args.figures)
+    # The committed records first, so a run directory named on the command line is drawn last
+    # and wins for its maze dataset.
+    for record in figures.committed_trajectories(args.metrics).values():
+        print(f"wrote {figures.plot_trajectory_record(record, fig_dir)}")
     for run_dir in args.trajectories:
         print(f"wrote {figures.trajectories(run_dir, fig_dir, args.trajectory_episodes)}")
     made = {}

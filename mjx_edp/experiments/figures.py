@@ -1,5 +1,7 @@
 """The report's pictures: learning curves per task family (from the summaries) and ant-maze
-trajectories of one checkpoint per maze (this one evaluates: it needs the run directory)."""
+trajectories of one checkpoint per maze, either from a committed trajectory record (the
+runner's deferred evaluation keeps a few episodes of each ant-maze run's last checkpoint next
+to its summary: `<cell>.trajectory.npz`) or by evaluating a run directory."""
 
 from __future__ import annotations
 
@@ -59,6 +61,81 @@ def learning_curves(table: dict[str, dict], family: str, path: str | Path) -> Pa
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+# Episodes a trajectory record keeps, and its time stride: ~20 KB a cell in the repository.
+RECORD_EPISODES = 10
+RECORD_STRIDE = 2
+# Which run of a maze the report draws: the paper's most stable ant-maze method first.
+TRAJECTORY_ALGOS = ("edp_iql", "edp_td3", "edp_crr", "diffusion_bc")
+
+
+def trajectory_record(res: dict, dataset: str, algo: str, maze: str) -> dict[str, np.ndarray]:
+    """The first `RECORD_EPISODES` episodes of seed 0 at the last checkpoint of one run's
+    evaluation result (`eval.batch.evaluate_runs(..., record_xy=True)`), every
+    `RECORD_STRIDE`-th position in float16 (a picture, not a measurement)."""
+    last = int(np.argmax(res["steps"]))
+    n = RECORD_EPISODES
+    xy = np.asarray(res["xy"][last, 0, :n, ::RECORD_STRIDE], np.float16)
+    return {
+        "xy": xy,
+        "goal": np.asarray(res["goal"][last, 0, :n], np.float32),
+        "success": np.asarray(res["success"][last, 0, :n], bool),
+        "step": np.asarray(res["steps"][last], np.int64),
+        "dataset": np.asarray(dataset),
+        "algo": np.asarray(algo),
+        "maze": np.asarray(maze),
+    }
+
+
+def trajectory_path(summary_path: str | Path) -> Path:
+    """Where a cell's trajectory record lives: beside its summary."""
+    p = Path(summary_path)
+    return p.with_name(p.stem + ".trajectory.npz")
+
+
+def write_trajectory(path: str | Path, record: dict[str, np.ndarray]) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **record)
+    tmp.replace(path)  # a kill never leaves half a file under the real name
+    return path
+
+
+def plot_trajectory_record(path: str | Path, out_dir: str | Path) -> Path:
+    """Draw a trajectory record over its maze: `trajectories_<dataset>.png` in `out_dir`."""
+    from mjx_edp.envs import mazes
+    from mjx_edp.envs.plotting import plot_trajectories
+
+    with np.load(path) as f:
+        r = {k: f[k] for k in f.files}
+    dataset, algo = str(r["dataset"]), str(r["algo"])
+    out = Path(out_dir) / f"trajectories_{dataset}.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    plot_trajectories(
+        mazes.get_maze(str(r["maze"])),
+        r["xy"].astype(np.float32),
+        r["goal"],
+        str(out),
+        title=f"{dataset} {ALGO_LABELS.get(algo, algo)} step {int(r['step'])} (seed 0)",
+        success=r["success"],
+    )
+    return out
+
+
+def committed_trajectories(metrics_root: str | Path) -> dict[str, Path]:
+    """{dataset: trajectory record} for each maze dataset with one under
+    `metrics_root/antmaze`, the first algorithm of `TRAJECTORY_ALGOS` that has one."""
+    root = Path(metrics_root) / "antmaze"
+    out = {}
+    for d in ANTMAZE_DATASETS:
+        for algo in TRAJECTORY_ALGOS:
+            p = root / f"{d}__{algo}.trajectory.npz"
+            if p.is_file():
+                out[d] = p
+                break
+    return out
 
 
 def trajectories(run_dir: str | Path, out_dir: str | Path, episodes: int = 10) -> Path:

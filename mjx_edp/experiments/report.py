@@ -511,11 +511,19 @@ def render(
         out += [f"{DASH} (no training cell measured yet)", ""]
     out += ["## Ant-maze trajectories", ""]
     if trajectories:
+        out += [
+            "One checkpoint per maze dataset: the last one of seed 0, its first 10 evaluation "
+            "episodes (the first of EDP-IQL, EDP-TD3, EDP-CRR, diffusion BC measured); the "
+            "title names the run. Paths end where an episode did (goal reached or time out).",
+            "",
+        ]
         out += [f"![{Path(p).stem}]({p})" for p in trajectories] + [""]
     else:
         out += [
-            f"{DASH} (none yet: `python -m mjx_edp.experiments report --trajectories RUN_DIR ...`, "
-            "one ant-maze run per maze)",
+            f"{DASH} (none yet: the runner's deferred evaluation of an ant-maze cell keeps its "
+            "last checkpoint's first 10 episodes of seed 0 beside the summary "
+            "(`<cell>.trajectory.npz`), or `python -m mjx_edp.experiments report --trajectories "
+            "RUN_DIR ...` evaluates a run directory)",
             "",
         ]
     out += [

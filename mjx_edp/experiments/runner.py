@@ -58,8 +58,8 @@ from mjx_edp.data import registry as data_registry
 from mjx_edp.data.errors import DatasetError
 from mjx_edp.eval import batch
 from mjx_edp.eval import metrics as em
+from mjx_edp.experiments import figures, variants
 from mjx_edp.experiments import summary as sm
-from mjx_edp.experiments import variants
 from mjx_edp.experiments.tables import EAS_ALGO, Cell, with_sources
 from mjx_edp.train import checkpoint as ck
 from mjx_edp.train.config import (
@@ -495,7 +495,11 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
         summary = sm.train_summary(
             cell, cfg, Path(cfg.run_dir), record, sm.dataset_info(cell.dataset), deferred.get(i)
         )
-        out.append(sm.write_summary(sm.summary_path(s.metrics, cell), summary))
+        path = sm.write_summary(sm.summary_path(s.metrics, cell), summary)
+        traj = deferred.get(i, {}).get("trajectory")
+        if traj is not None:  # after the summary: never over another command's record
+            figures.write_trajectory(figures.trajectory_path(path), traj)
+        out.append(path)
     return out
 
 
@@ -521,7 +525,12 @@ def _deferred_evaluation(cfgs: list[RunConfig]) -> dict[int, dict]:
     if not todo:
         return {}
     runs = [batch.load_run(cfgs[i].run_dir, missing) for i, _, missing in todo]
-    results, timing = batch.evaluate_runs(runs, cfgs[0].eval.episodes, None, cfgs[0].eval.backend)
+    # Ant-maze: the torso paths too, for the report's trajectory pictures (an extra output of
+    # the same program, not another compile; the scores are unchanged).
+    record_xy = cfgs[0].env.name == "ant_maze"
+    results, timing = batch.evaluate_runs(
+        runs, cfgs[0].eval.episodes, None, cfgs[0].eval.backend, record_xy=record_xy
+    )
     out = {}
     for (i, known, missing), res in zip(todo, results, strict=True):
         per_seed = np.asarray(res["scores"], np.float64).mean(-1)  # (checkpoints, seeds)
@@ -534,6 +543,11 @@ def _deferred_evaluation(cfgs: list[RunConfig]) -> dict[int, dict]:
             "share": 1.0 / len(todo),
             "evaluated_steps": missing,
         }
+        cfg = cfgs[i]
+        if record_xy and cfg.train.steps in missing:
+            out[i]["trajectory"] = figures.trajectory_record(
+                res, cfg.dataset, cfg.algo.name, cfg.maze
+            )
     return out
 
 
