@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run cells of the results tables (issue 6) on one fresh GPU machine inside one 10-minute command.
-#   OUT=/some/dir bash scripts/results_gpu.sh TABLE SECONDS STEPS [ONLY...]
+#   OUT=/some/dir bash scripts/results_gpu.sh TABLE SECONDS STEPS [ONLY...] [+ ONLY... ...]
 # e.g.  OUT=$OUT bash scripts/results_gpu.sh all 470 100000 walker2d-medium walker2d-medium-replay walker2d-medium-expert edp_td3
 # 1. generates the datasets the selected cells need with MuJoCo C physics and the behaviour policy
 #    on the CPU (`--backend c`, JAX_PLATFORMS=cpu: the machine's CPU cores while the GPU idles,
@@ -21,6 +21,10 @@
 # row of 2 datasets 3:17-3:26, EDP-IQL 2:46; one dataset's 8 ablation cells 1:33 (hopper) - 1:59
 # (walker2d); a TD3+BC + EAS cell 0:30; generating 3 halfcheetah datasets 66 s, 2 walker2d 84 s.
 # ALSO_GENERATE (env, names): datasets for a later command, generated in the background.
+# Several selections separated by "+" run as parallel runner processes on the one GPU, e.g.
+#   ... locomotion 540 100000 hopper-medium hopper-medium-replay edp_iql + hopper-medium diffusion_bc
+# (one program's compile on the CPU overlaps the other's training; size the budget for the sum
+# of their GPU work: the GPU time-slices them).
 # EXTRA (env) adds runner options (a CPU smoke test: EXTRA="--eval-every 100 --episodes 2 --seeds 2
 # --set train.chunk=50 --metrics /tmp/m"); METRICS (env) is where the summaries are (results/metrics);
 # RUNS_ROOT (env) where the run directories are (~/.cache/mjx_edp/runs).
@@ -39,13 +43,29 @@ nvidia-smi -L || true
 log() { grep --line-buffered -v warp | tee -a "$OUT/results.log"; }
 T0=$(date +%s)
 # the datasets the plan needs (the runner's dry run names them)
-ONLY_ARGS=()
-[ ${#ONLY[@]} -gt 0 ] && ONLY_ARGS=(--only "${ONLY[@]}")
+# ONLY may be several selections separated by "+": one runner process each, all at once on the
+# one GPU (see PARALLEL RUNNERS below).
+SELECTIONS=() CUR=""
+for a in "${ONLY[@]}"; do
+  if [ "$a" = + ]; then SELECTIONS+=("$CUR"); CUR=""; else CUR="$CUR $a"; fi
+done
+SELECTIONS+=("$CUR")
+if [ ${#SELECTIONS[@]} -gt 1 ]; then
+  for sel in "${SELECTIONS[@]}"; do
+    [ -z "${sel// /}" ] && { echo "an empty selection between '+'s would run the whole table" >&2; exit 2; }
+  done
+fi
 DATASETS=$(python3 -c '
 import sys
-from mjx_edp.experiments.tables import select
-print(" ".join(sorted({c.dataset for c in select(sys.argv[1], sys.argv[2:])})))
-' "$TABLE" "${ONLY[@]}")
+from mjx_edp.experiments.tables import PlanError, select
+sels = [[]]
+for a in sys.argv[2:]:
+    sels.append([]) if a == "+" else sels[-1].append(a)
+try:
+    print(" ".join(sorted({c.dataset for sel in sels for c in select(sys.argv[1], sel)})))
+except PlanError as e:
+    sys.exit(f"results_gpu.sh: {e}")
+' "$TABLE" "${ONLY[@]}") || exit 2
 echo "datasets: $DATASETS" | log
 generate() {  # generate DATASET... in parallel (a warm machine keeps its cache from the last call)
   for d in "$@"; do
@@ -106,10 +126,30 @@ PACKER=$!
 # Run directories live outside the tree the device tool copies in (a carried folder replaces
 # what is there, so runs/ inside it would not outlive the call): the next command on the same
 # warm machine finds the checkpoints (an ablation row after its training row, in another call).
-python3 -m mjx_edp.experiments run "$TABLE" --steps "$STEPS" "${ONLY_ARGS[@]}" \
-  --root "${RUNS_ROOT:-$HOME/.cache/mjx_edp/runs}" \
-  --time-budget "$LEFT" --ephemeral --no-progress $DEFERRED_ARG ${EXTRA:-} 2>&1 | log
-echo "runner exit ${PIPESTATUS[0]} after $(($(date +%s) - T0)) s" | log
+# PARALLEL RUNNERS: with several selections their runners share the GPU. A program's compile
+# (60-90 s on the host's cores, the GPU idle: 76 of EDP-CRR's 234 s on the H200) then overlaps
+# the other programs' training and evaluation, which the GPU time-slices. Memory is allocated as
+# needed (no preallocation) so that the processes fit side by side. Each projects its own pace
+# (--ephemeral) as it goes, the others included.
+run_selection() {  # run_selection K [WORD...]: one runner process, its lines tagged [K]
+  local k=$1
+  shift
+  local only=()
+  [ $# -gt 0 ] && only=(--only "$@")
+  python3 -m mjx_edp.experiments run "$TABLE" --steps "$STEPS" "${only[@]}" \
+    --root "${RUNS_ROOT:-$HOME/.cache/mjx_edp/runs}" \
+    --time-budget "$LEFT" --ephemeral --no-progress $DEFERRED_ARG ${EXTRA:-} 2>&1 \
+    | if [ ${#SELECTIONS[@]} -gt 1 ]; then sed -u "s/^/[$k] /"; else cat; fi | log
+  echo "runner${k:+ $k} exit ${PIPESTATUS[0]} after $(($(date +%s) - T0)) s" | log
+}
+[ ${#SELECTIONS[@]} -gt 1 ] && export XLA_PYTHON_CLIENT_PREALLOCATE=false
+RUNNERS=()
+for k in "${!SELECTIONS[@]}"; do
+  # shellcheck disable=SC2086  # a selection is words
+  run_selection "$([ ${#SELECTIONS[@]} -gt 1 ] && echo $((k + 1)))" ${SELECTIONS[$k]} &
+  RUNNERS+=($!)
+done
+wait "${RUNNERS[@]}"
 if [ ${#BACKGROUND[@]} -gt 0 ]; then
   alive() { for p in "${BACKGROUND[@]}"; do kill -0 "$p" 2>/dev/null && return 0; done; return 1; }
   while [ $(($(date +%s) - T0)) -lt "$BUDGET" ] && alive; do
