@@ -464,6 +464,25 @@ def test_report_renders_measured_and_missing(table6_run, tmp_path):
     assert not (tmp_path / "docs/results/learning_curves_antmaze.png").exists()
 
 
+def test_headline_compares_the_datasets_both_rows_have():
+    def cell(rat):
+        return {"rat": {"mean": rat, "std": 0.0}}
+
+    sums = {"locomotion": {"hopper-medium__edp_td3": cell(30.0), "hopper-medium__td3bc": cell(40.0),
+                           "walker2d-medium__edp_td3": cell(50.0), "walker2d-medium__td3bc": cell(20.0),
+                           "halfcheetah-medium__td3bc": cell(45.0)}}  # fmt: skip
+    text = report.paired_so_far(sums, "locomotion", "edp_td3", "td3bc")
+    assert text == (
+        " So far, on the 2 datasets with both: EDP-TD3 40.0 vs TD3+BC 30.0, EDP-TD3 ahead on 1 of 2."
+    )
+    assert report.paired_so_far({}, "locomotion", "edp_td3", "td3bc") == ""
+    full = {
+        f"{d}__{a}": cell(1.0) for d in tables.LOCOMOTION_DATASETS for a in ("edp_td3", "td3bc")
+    }
+    assert report.paired_so_far({"locomotion": full}, "locomotion", "edp_td3", "td3bc") == ""
+    assert text in report.headline_section(sums)[0]
+
+
 def test_report_of_nothing_and_dataset_table(tmp_path):
     md = tmp_path / "datasets.md"
     md.write_text(

@@ -405,13 +405,30 @@ def _family_average(sums: Summaries, table: str, algo: str, metric: str) -> floa
     return float(np.mean([s[metric]["mean"] for s in got]))
 
 
+def paired_so_far(sums: Summaries, table: str, a: str, b: str) -> str:
+    """While a row is incomplete: `a` against `b` in RAT on the datasets both have, so a reader
+    sees the trend before the averages exist ("" when none, or both rows are complete)."""
+    datasets = LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS
+    pairs = [(_get(sums, table, d, a), _get(sums, table, d, b)) for d in datasets]
+    both = [(x["rat"]["mean"], y["rat"]["mean"]) for x, y in pairs if x and y]
+    if not both or len(both) == len(datasets):
+        return ""
+    ra, rb = np.mean(both, axis=0)
+    ahead = sum(x > y for x, y in both)
+    return (
+        f" So far, on the {len(both)} datasets with both: {ALGO_LABELS[a]} {ra:.1f} vs "
+        f"{ALGO_LABELS[b]} {rb:.1f}, {ALGO_LABELS[a]} ahead on {ahead} of {len(both)}."
+    )
+
+
 def headline_section(sums: Summaries) -> list[str]:
     """The issue's two expectations, ours beside the paper's (— until a row is complete)."""
     td3 = _family_average(sums, "locomotion", "edp_td3", "rat")
     bc = _family_average(sums, "locomotion", "td3bc", "rat")
     lines = [
         f"- Gym locomotion, RAT averaged over the 9 datasets: EDP-TD3 {_num(td3)} vs TD3+BC "
-        f"{_num(bc)} (paper: 85.5 vs 69.7).",
+        f"{_num(bc)} (paper: 85.5 vs 69.7)."
+        + paired_so_far(sums, "locomotion", "edp_td3", "td3bc"),
         "- Ant-maze, RAT (OMS) averaged over the 6 datasets, the paper's most stable being "
         "EDP-IQL at 73.4 (89.2 as printed): "
         + ", ".join(
