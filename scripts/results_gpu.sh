@@ -38,6 +38,11 @@ ONLY=("$@")
 OUT=${OUT:-/tmp/results_out}
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
+# XLA's persistent compilation cache, kept by a warm machine between commands: a program of the
+# same structure compiles once (the 8 ablation cells of each EDP-TD3 run of one env are one
+# program with other checkpoints, 39-44 s of compile per run on the H100; a TD3+BC + EAS cell
+# 18-20 s: the summaries' cost.compile_s). Not yet measured on a GPU with the cache.
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$HOME/.cache/mjx_edp/jax_cache}
 DEFERRED_ARG=$([ "${DEFERRED:-1}" = 1 ] && echo --deferred-eval)
 nvidia-smi -L || true
 log() { grep --line-buffered -v warp | tee -a "$OUT/results.log"; }

@@ -21,6 +21,7 @@ def run_script(tmp_path: Path, *args: str, extra: str = "") -> subprocess.Comple
         "OUT": str(tmp_path / "out"),
         "METRICS": str(tmp_path / "metrics"),
         "RUNS_ROOT": str(tmp_path / "runs"),
+        "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax_cache"),
         "EXTRA": extra,
         "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",  # python3 = this venv's
     }
