@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -657,6 +660,20 @@ def test_antmaze_cell_and_trajectory_plot(tmp_path, monkeypatch):
         assert f["xy"].shape == (2, -(-horizon // figures.RECORD_STRIDE), 2)
         assert int(f["step"]) == 20
     assert figures.plot_trajectory_record(records["antmaze-umaze"], tmp_path / "f2").is_file()
+    # Re-evaluating the two runs (one structure: the ablation cells of one env are such
+    # programs) in one process with XLA's persistent cache on: one entry, as in fresh processes
+    # (`batch.evaluate_runs` clears JAX's tracing caches; without, the second lowering differs).
+    cache = tmp_path / "cache"
+    code = (
+        "import sys; from mjx_edp.eval import batch\n"
+        "for d in sys.argv[1:]:\n"
+        "    batch.evaluate_runs([batch.load_run(d, 'last')], 2, None, 'mjx')\n"
+    )
+    env = os.environ | {"JAX_COMPILATION_CACHE_DIR": str(cache), "JAX_PLATFORMS": "cpu"}
+    dirs = [str(Path(s.root) / c.key) for c in cells]
+    r = subprocess.run([sys.executable, "-c", code, *dirs], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert len([p for p in cache.iterdir() if p.name.startswith("jit_evaluate")]) == 1
     sums = report.load_summaries(s.metrics)
     assert figures.learning_curves(sums["antmaze"], "antmaze", tmp_path / "c.png").is_file()
 

@@ -121,6 +121,12 @@ def evaluate_runs(
         "meshes": [],
     }
     for idx in groups.values():
+        if jax.config.jax_compilation_cache_dir:
+            # JAX's in-process tracing caches make the first lowerings of one structure differ
+            # (in helper functions' names), so the persistent cache would miss the second
+            # program of a kind; cleared, every program lowers as in a fresh process and hits
+            # (ant-maze on CPU: 56 s of compile, then 19 s for the next run's checkpoints).
+            jax.clear_caches()
         cfg = runs[idx[0]].config
         agent = build_agent(cfg)
         env = build_env(cfg, backend=backend)
