@@ -125,7 +125,7 @@ def evaluate_runs(
             # JAX's in-process tracing caches make the first lowerings of one structure differ
             # (in helper functions' names), so the persistent cache would miss the second
             # program of a kind; cleared, every program lowers as in a fresh process and hits
-            # (ant-maze on CPU: 56 s of compile, then 19 s for the next run's checkpoints).
+            # (tests/test_experiments.py::test_antmaze_cell_and_trajectory_plot).
             jax.clear_caches()
         cfg = runs[idx[0]].config
         agent = build_agent(cfg)

@@ -70,17 +70,22 @@ RECORD_STRIDE = 2
 TRAJECTORY_ALGOS = ("edp_iql", "edp_td3", "edp_crr", "diffusion_bc")
 
 
-def trajectory_record(res: dict, dataset: str, algo: str, maze: str) -> dict[str, np.ndarray]:
-    """The first `RECORD_EPISODES` episodes of seed 0 at the last checkpoint of one run's
-    evaluation result (`eval.batch.evaluate_runs(..., record_xy=True)`), every
-    `RECORD_STRIDE`-th position in float16 (a picture, not a measurement)."""
+def trajectory_record(
+    res: dict,
+    dataset: str,
+    algo: str,
+    maze: str,
+    episodes: int = RECORD_EPISODES,
+    stride: int = RECORD_STRIDE,
+) -> dict[str, np.ndarray]:
+    """The first `episodes` episodes of seed 0 at the last checkpoint of one run's evaluation
+    result (`eval.batch.evaluate_runs(..., record_xy=True)`), every `stride`-th position in
+    float16 (a picture, not a measurement)."""
     last = int(np.argmax(res["steps"]))
-    n = RECORD_EPISODES
-    xy = np.asarray(res["xy"][last, 0, :n, ::RECORD_STRIDE], np.float16)
     return {
-        "xy": xy,
-        "goal": np.asarray(res["goal"][last, 0, :n], np.float32),
-        "success": np.asarray(res["success"][last, 0, :n], bool),
+        "xy": np.asarray(res["xy"][last, 0, :episodes, ::stride], np.float16),
+        "goal": np.asarray(res["goal"][last, 0, :episodes], np.float32),
+        "success": np.asarray(res["success"][last, 0, :episodes], bool),
         "step": np.asarray(res["steps"][last], np.int64),
         "dataset": np.asarray(dataset),
         "algo": np.asarray(algo),
@@ -104,12 +109,16 @@ def write_trajectory(path: str | Path, record: dict[str, np.ndarray]) -> Path:
 
 
 def plot_trajectory_record(path: str | Path, out_dir: str | Path) -> Path:
-    """Draw a trajectory record over its maze: `trajectories_<dataset>.png` in `out_dir`."""
+    """Draw a trajectory record file over its maze: `trajectories_<dataset>.png` in `out_dir`."""
+    with np.load(path) as f:
+        return draw_trajectories({k: f[k] for k in f.files}, out_dir)
+
+
+def draw_trajectories(r: dict[str, np.ndarray], out_dir: str | Path) -> Path:
+    """Draw a trajectory record (`trajectory_record`) over its maze."""
     from mjx_edp.envs import mazes
     from mjx_edp.envs.plotting import plot_trajectories
 
-    with np.load(path) as f:
-        r = {k: f[k] for k in f.files}
     dataset, algo = str(r["dataset"]), str(r["algo"])
     out = Path(out_dir) / f"trajectories_{dataset}.png"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -143,27 +152,14 @@ def trajectories(run_dir: str | Path, out_dir: str | Path, episodes: int = 10) -
     episodes and draw the torso paths over the maze: `trajectories_<dataset>.png`."""
     import jax
 
-    from mjx_edp.envs import mazes
-    from mjx_edp.envs.plotting import plot_trajectories
     from mjx_edp.eval import batch
     from mjx_edp.train.config import ConfigError
 
     run = batch.load_run(run_dir, "last")
-    if run.config.env.name != "ant_maze":
-        raise ConfigError(
-            f"{run_dir}: trajectories are for ant-maze runs, not {run.config.env.name}"
-        )
+    cfg = run.config
+    if cfg.env.name != "ant_maze":
+        raise ConfigError(f"{run_dir}: trajectories are for ant-maze runs, not {cfg.env.name}")
     backend = "c" if jax.default_backend() == "cpu" else "mjx"
     res, _ = batch.evaluate_runs([run], episodes, None, backend, record_xy=True)
-    r = res[0]
-    out = Path(out_dir) / f"trajectories_{run.config.dataset}.png"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    plot_trajectories(
-        mazes.get_maze(run.config.maze),
-        r["xy"][-1, 0],
-        r["goal"][-1, 0] if "goal" in r else None,
-        str(out),
-        title=f"{run.config.dataset} {run.config.algo.name} step {run.steps[-1]} (seed 0)",
-        success=r["success"][-1, 0] if "success" in r else None,
-    )
-    return out
+    record = trajectory_record(res[0], cfg.dataset, cfg.algo.name, cfg.maze, episodes, stride=1)
+    return draw_trajectories(record, out_dir)

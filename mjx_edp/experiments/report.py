@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from mjx_edp.experiments import paper
+from mjx_edp.experiments.figures import RECORD_EPISODES, TRAJECTORY_ALGOS
 from mjx_edp.experiments.tables import (
     ALGO_LABELS,
     ANTMAZE_ALGOS,
@@ -529,8 +530,9 @@ def render(
     out += ["## Ant-maze trajectories", ""]
     if trajectories:
         out += [
-            "One checkpoint per maze dataset: the last one of seed 0, its first 10 evaluation "
-            "episodes (the first of EDP-IQL, EDP-TD3, EDP-CRR, diffusion BC measured); the "
+            "One checkpoint per maze dataset: the last one of seed 0, its first "
+            f"{RECORD_EPISODES} evaluation episodes (the first of "
+            f"{', '.join(ALGO_LABELS[a] for a in TRAJECTORY_ALGOS)} measured); the "
             "title names the run. Paths end where an episode did (goal reached or time out).",
             "",
         ]
@@ -538,7 +540,8 @@ def render(
     else:
         out += [
             f"{DASH} (none yet: the runner's deferred evaluation of an ant-maze cell keeps its "
-            "last checkpoint's first 10 episodes of seed 0 beside the summary "
+            f"last checkpoint's first {RECORD_EPISODES} episodes of seed 0 beside the "
+            "summary "
             "(`<cell>.trajectory.npz`), or `python -m mjx_edp.experiments report --trajectories "
             "RUN_DIR ...` evaluates a run directory)",
             "",
