@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU benchmark set, as run on one H100/H200 (results under ${OUT:-benchmarks/results}).
-#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|batching|determinism|quick|all]
+#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|batching|determinism|cache|quick|all]
 # `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
 # on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
 # `gen` is the 1M-transition generation benchmark plus grouped training (3 datasets x 3 seeds in
@@ -66,4 +66,12 @@ if [ "$PART" = gen ] || [ "$PART" = all ]; then
     --num-envs 4096 --backend mjx --baseline-backend c --baseline-transitions 200000 \
     --cases hopper:mlp,ant_maze:antmaze --out "$OUT/generate_throughput_gpu.json"
   run grouped_training_gpu 120 benchmarks/grouped_training.py --out "$OUT/grouped_training_gpu.json"
+fi
+# XLA's persistent compilation cache on the runner's batched evaluations: 2 programs of one
+# structure (an EDP-TD3 run's 10 checkpoints x 3 seeds, as the ablation cells), each way in a
+# fresh process (4 ways x 2 compiles of ~40 s on an H100).
+if [ "$PART" = cache ] || [ "$PART" = all ]; then
+  run compile_cache_gpu_walker2d 450 benchmarks/compile_cache.py --env walker2d --programs 2 \
+    --checkpoints 10 --seeds 3 --episodes 100 --horizon 1000 \
+    --out "$OUT/compile_cache_gpu_walker2d.json"
 fi

@@ -42,7 +42,8 @@ export PYTHONUNBUFFERED=1
 # same structure compiles once (the 8 ablation cells of each EDP-TD3 run of one env are one
 # program with other checkpoints, 39-44 s of compile per run on the H100; a TD3+BC + EAS cell
 # 18-20 s: the summaries' cost.compile_s; `batch.evaluate_runs` lowers each program as a fresh
-# process would, so the second of a kind hits). Its saving is not yet measured on a GPU.
+# process would, so the second of a kind hits). Its saving: benchmarks/compile_cache.py (CPU;
+# GPU: `benchmarks/run_gpu.sh cache`, not yet run).
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$HOME/.cache/mjx_edp/jax_cache}
 DEFERRED_ARG=$([ "${DEFERRED:-1}" = 1 ] && echo --deferred-eval)
 nvidia-smi -L || true

@@ -235,6 +235,35 @@ def determinism_table(r) -> list[str]:
     ]
 
 
+def cache_table(r) -> list[str]:
+    labels = {
+        "no_cache": "no persistent cache",
+        "cache_no_clear": "fresh cache, JAX's tracing caches kept",
+        "cache": "fresh cache, `evaluate_runs` as is",
+        "warm_cache": "a new process on that cache",
+    }
+    rows = []
+    for way, label in labels.items():
+        c = " / ".join(f"{p['compile_s']:.1f}" for p in r["ways"][way])
+        n = r["cache_entries"].get(way)
+        n = "" if n is None else str(sum(e.startswith("jit_evaluate") for e in n))
+        rows.append(f"| {label} | {c} | {n} |")
+    return [
+        f"Persistent compilation cache, `python benchmarks/compile_cache.py --env {r['env']}"
+        + (f" --algo {r['algo']}" if r["algo"] != "edp_td3" else "")
+        + f"` ({r['device']}; {r['programs']} batched evaluations of one structure, "
+        f"{r['policies_per_program']} policies each, physics {r['backend']}; compile = tracing, "
+        "lowering and XLA, each program in turn):",
+        "",
+        "| way | compile s per program | evaluation programs compiled |",
+        "|---|---|---:|",
+        *rows,
+        "",
+        f"Ratio of the later programs' compile, no cache / cache: "
+        f"**{r['ratio_later_compile_no_cache_over_cache']:.1f}x**.",
+    ]
+
+
 TABLES = (
     ("env_throughput_{}.json", env_table),
     ("env_throughput_{}_hopper.json", env_table),
@@ -248,6 +277,9 @@ TABLES = (
     ("grouped_training_{}.json", group_table),
     ("checkpoint_batching_{}.json", batching_table),
     ("determinism_{}.json", determinism_table),
+    ("compile_cache_{}_hopper.json", cache_table),
+    ("compile_cache_{}_antmaze.json", cache_table),
+    ("compile_cache_{}_walker2d.json", cache_table),
 )
 
 

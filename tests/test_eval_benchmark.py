@@ -84,3 +84,20 @@ def test_determinism_benchmark_smoke(tmp_path):
         assert row[mode]["episodes"] == 4 and row[mode]["episodes_differing"] == 0
         assert row[mode]["max_qpos_diff"] == 0.0 and row[mode]["steps_per_s"] > 0
     assert row["speed_ratio"] > 0
+
+
+@pytest.mark.slow
+def test_compile_cache_benchmark_smoke(tmp_path, monkeypatch):
+    """Four ways, each in its own process, each evaluating the same programs in turn."""
+    monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")  # tiny programs too
+    args = ["--algo", "td3bc", "--backend", "c", "--programs", "2", "--checkpoints", "2"]
+    args += ["--seeds", "1", "--episodes", "2", "--horizon", "3"]
+    result = _run_benchmark("benchmarks/compile_cache.py", args, tmp_path)
+    assert set(result["ways"]) == {"no_cache", "cache_no_clear", "cache", "warm_cache"}
+    for way in result["ways"].values():
+        assert len(way) == 2 and all(p["compile_s"] > 0 and p["run_s"] > 0 for p in way)
+    assert set(result["cache_entries"]) == {"cache_no_clear", "cache"}
+    assert (
+        result["policies_per_program"] == 2
+        and result["ratio_later_compile_no_cache_over_cache"] > 0
+    )
