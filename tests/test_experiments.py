@@ -486,6 +486,37 @@ def test_headline_compares_the_datasets_both_rows_have():
     assert text in report.headline_section(sums)[0]
 
 
+def test_still_to_run_lists_the_pending_cells_as_commands():
+    """Every cell without a summary appears once, under its training run's env and algorithm;
+    an evaluation cell of a measured run (its checkpoints gone) says to retrain it."""
+
+    def summ(steps=100_000):
+        return {"steps": steps}
+
+    empty = report.pending_section({})
+    total = len(tables.cells_of("all"))
+    assert empty[0].startswith(f"{total} cells without a summary") and "STEPS" in empty[0]
+    sums = {"locomotion": {"hopper-medium__edp_td3": summ(), "hopper-medium__td3bc": summ()},
+            "table6": {"hopper-medium__td3bc_eas": summ()}}  # fmt: skip
+    lines = report.pending_section(sums)
+    assert lines[0].startswith(f"{total - 3} cells without a summary")
+    assert "results_gpu.sh all SECONDS 100000 SELECTION" in lines[0]
+    rows = [x for x in lines if x.startswith("| hopper | EDP-TD3 |")]
+    # hopper-medium's 8 ablation cells and the other two datasets' training + ablation cells
+    want = "`hopper-medium hopper-medium-replay hopper-medium-expert edp_td3`"
+    assert rows == [f"| hopper | EDP-TD3 | 2 | 24 | {want} |"]
+    td3bc = [x for x in lines if x.startswith("| hopper | TD3+BC |")]  # hopper-medium: none
+    assert td3bc == [
+        "| hopper | TD3+BC | 2 | 2 | `hopper-medium-replay hopper-medium-expert td3bc` |"
+    ]
+    assert any("`results/metrics/locomotion/hopper-medium__edp_td3.json` away" in x for x in lines)
+    assert not any("hopper-medium__td3bc.json" in x for x in lines)  # its EAS cell is measured
+    ant = [x for x in lines if x.startswith("| ant_maze | EDP-IQL |")]
+    assert ant and ant[0].split(" | ")[2:4] == ["6", "0"]
+    everything = {t: {c.key: summ() for c in cells} for t, cells in tables.TABLES.items()}
+    assert report.pending_section(everything) == ["Nothing: every cell has a summary."]
+
+
 def test_report_of_nothing_and_dataset_table(tmp_path):
     md = tmp_path / "datasets.md"
     md.write_text(

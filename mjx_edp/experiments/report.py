@@ -26,6 +26,7 @@ from mjx_edp.experiments.tables import (
     LOCOMOTION_DATASETS,
     POLICY_SCALES,
     TABLES,
+    cells_of,
     noise_name,
     tau_name,
 )
@@ -374,6 +375,53 @@ def cost_section(sums: Summaries) -> list[str]:
     return lines
 
 
+def pending_section(sums: Summaries) -> list[str]:
+    """The cells without a summary, as the `scripts/results_gpu.sh` selections that would run
+    them: one per env and training algorithm (on a GPU its datasets of one env, ant-maze's of one
+    maze, train in one program, and the evaluation cells of their checkpoints follow in the
+    same command)."""
+    groups: dict[tuple[str, str], dict] = {}
+    for cell in cells_of("all"):  # plan order
+        if _get(sums, cell.table, cell.dataset, cell.algo) is not None:
+            continue
+        train = cell.source or cell
+        g = groups.setdefault(
+            (train.env, train.algo), {"datasets": {}, "train": 0, "evaluate": 0, "retrain": {}}
+        )
+        g["datasets"][train.dataset] = None
+        g[cell.kind] += 1
+        if cell.kind == "evaluate" and _get(sums, train.table, train.dataset, train.algo):
+            # measured, but its checkpoints died with the machine that trained it
+            g["retrain"][f"results/metrics/{train.table}/{train.key}.json"] = None
+    if not groups:
+        return ["Nothing: every cell has a summary."]
+    lengths = sorted({s["steps"] for t in TABLES for s in _own(sums, t)})
+    steps = str(lengths[0]) if len(lengths) == 1 else "STEPS"
+    pending = sum(g["train"] + g["evaluate"] for g in groups.values())
+    lines = [
+        f"{pending} cells without a summary, by the command that would run them on one GPU, "
+        f"`OUT=$OUT bash scripts/results_gpu.sh all SECONDS {steps} SELECTION` (size SECONDS "
+        "from the measured walls under Cost; `+` runs two selections side by side):",
+        "",
+        "| env | algorithm | training cells | evaluation cells | selection |",
+        "|---|---|---:|---:|---|",
+    ]
+    notes = []
+    for (env, algo), g in groups.items():
+        lines.append(
+            f"| {env} | {ALGO_LABELS.get(algo, algo)} | {g['train']} | {g['evaluate']} | "
+            f"`{' '.join([*g['datasets'], algo])}` |"
+        )
+        if g["retrain"]:
+            notes.append(
+                f"- {env} {ALGO_LABELS.get(algo, algo)}: evaluation cells of runs that are "
+                "measured but whose checkpoints were not kept; move "
+                + ", ".join(f"`{p}`" for p in g["retrain"])
+                + " away so that the command trains them again"
+            )
+    return lines + ([""] + notes if notes else [])
+
+
 def cell_cost_rows(sums: Summaries) -> list[str]:
     """One row per measured cell, in plan order."""
     rows = []
@@ -547,6 +595,10 @@ def render(
             "",
         ]
     out += [
+        "## Still to run",
+        "",
+        *pending_section(sums),
+        "",
         "## Cost",
         "",
         *cost_section(sums),
