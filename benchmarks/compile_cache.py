@@ -15,7 +15,8 @@ freshly initialised agent states (one structure, other weights) through `batch.e
 - `warm_cache`: a new process on `cache`'s directory (the next command on a warm GPU machine).
 Compile time is the `lower().compile()` of each program (`timing.compile_s`): tracing and
 lowering, which a cache hit still pays, and XLA's compile, which it skips; run times are
-reported apart. `cache_entries` names the programs XLA compiled (one per distinct lowering). The ratio is of the later programs' compile times, no_cache over cache.
+reported apart. `cache_entries` names the evaluation programs XLA compiled into each cache (one
+per distinct lowering). The ratio is of the later programs' compile times, no_cache over cache.
 """
 
 from __future__ import annotations
@@ -157,9 +158,7 @@ def main(argv=None) -> dict:
     print(f"device: {result['device']}; {args.env} {args.algo}, physics {args.backend}")
     print(
         "evaluation programs XLA compiled: "
-        + ", ".join(
-            f"{w} {sum(n.startswith('jit_evaluate') for n in e)}" for w, e in entries.items()
-        )
+        + ", ".join(f"{w} {len(e)}" for w, e in entries.items())
         + f" (of {args.programs} lowerings of one structure)"
     )
     print(

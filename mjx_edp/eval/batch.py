@@ -122,10 +122,11 @@ def evaluate_runs(
     }
     for idx in groups.values():
         if jax.config.jax_compilation_cache_dir:
-            # JAX's in-process tracing caches make the first lowerings of one structure differ
-            # (in helper functions' names), so the persistent cache would miss the second
-            # program of a kind; cleared, every program lowers as in a fresh process and hits
-            # (tests/test_experiments.py::test_antmaze_cell_and_trajectory_plot).
+            # JAX's in-process tracing caches can make later lowerings of one structure differ
+            # (in helper functions' names: ant-maze's did, hopper's not), so the persistent
+            # cache would miss them; cleared, every program lowers as in a fresh process and
+            # hits (tests/test_experiments.py::test_antmaze_cell_and_trajectory_plot;
+            # benchmarks/compile_cache.py measures both).
             jax.clear_caches()
         cfg = runs[idx[0]].config
         agent = build_agent(cfg)
