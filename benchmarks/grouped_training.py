@@ -1,6 +1,7 @@
 """Grouped training (issue 6): D datasets x S seeds in one compiled program vs one run per dataset.
 
     python benchmarks/grouped_training.py [--agent edp_td3] [--seeds 3] [--datasets 3] [--out f.json]
+    python benchmarks/grouped_training.py --with-diffusion-bc    # + two algorithms in one program
 
 Side by side in one run, on hopper's shapes with the paper's sizes (batch 256, 3 x 256 nets) and
 datasets of D4RL's sizes (hopper medium 1M, medium-replay 400k, medium-expert 2M; random rows:
@@ -10,11 +11,17 @@ the speed does not depend on the values): the solo program (`Layout` of one cell
 and summed over the runs, the ratio grouped / solo of the summed rate (what a table's wall time
 depends on), and the compile times apart. On a GPU the grouped program fills the card that one
 3-seed run leaves idle; on 2 CPU cores there is nothing idle to fill (expect ~1x).
+
+`--with-diffusion-bc` (EDP-TD3 only): then also two algorithms of one shape in one program, the
+D EDP-TD3 cells and D diffusion BC cells (EDP-TD3 with eta = 0, traced per run), against the
+two groups' programs one after the other. The shared program computes the improvement term for
+the diffusion BC runs too (times zero), so on a CPU, compute-bound, expect < 1x.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -46,6 +53,11 @@ def parse_args(argv=None):
     p.add_argument("--chunk", type=int, default=None, help="updates per timed chunk (CPU 20)")
     p.add_argument("--chunks", type=int, default=3, help="timed chunks (best kept)")
     p.add_argument("--out", default=None, help="write the results as JSON here")
+    p.add_argument(
+        "--with-diffusion-bc",
+        action="store_true",
+        help="also EDP-TD3 and diffusion BC cells in one program vs their two programs",
+    )
     return p.parse_args(argv)
 
 
@@ -56,9 +68,12 @@ def random_dataset(rng: np.random.Generator, n: int) -> Transitions:
     return Transitions(obs, act, zero, obs, zero, zero)
 
 
-def time_program(cfg: RunConfig, agent, datasets: list[Transitions], chunks: int) -> dict:
-    """Compile and time one `Layout`'s train chunk (the one `train_cells` runs)."""
-    layout = group.Layout(tuple([cfg] * len(datasets)))
+def time_program(cfg, agent, datasets: list[Transitions], chunks: int) -> dict:
+    """Compile and time one `Layout`'s train chunk (the one `train_cells` runs); `cfg`: one
+    `RunConfig` for every cell, or one per cell."""
+    cfgs = tuple(cfg) if isinstance(cfg, list) else (cfg,) * len(datasets)
+    cfg = cfgs[0]
+    layout = group.Layout(cfgs)
     init, chunk_fn = layout.make_train(agent, OBS, ACT)
     stats = [ds.observation_stats(d) for d in datasets]
     data = layout.data(datasets, None)
@@ -82,6 +97,32 @@ def time_program(cfg: RunConfig, agent, datasets: list[Transitions], chunks: int
         "compile_s": round(compile_s, 2),
         "updates_per_s_per_run": round(per_run, 1),
         "updates_per_s_total": round(per_run * runs, 1),
+    }
+
+
+def two_algorithms(cfg: RunConfig, agent, datasets: list[Transitions], args) -> dict:
+    """EDP-TD3's D cells and diffusion BC's D cells: two programs in turn vs one."""
+    bc = dataclasses.replace(cfg, algo=AlgoSection("diffusion_bc")).resolve()
+    d = len(datasets)
+    parts = {
+        "edp_td3": time_program(cfg, agent, datasets, args.chunks),
+        "diffusion_bc": time_program(bc, build_agent(bc), datasets, args.chunks),
+    }
+    for name, r in parts.items():
+        print(f"{name:12s} {d} datasets x {args.seeds} seeds: {r}", flush=True)
+    shared = time_program([cfg] * d + [bc] * d, agent, datasets * 2, args.chunks)
+    print(f"one program {2 * d} cells x {args.seeds} seeds: {shared}", flush=True)
+    # Two programs in turn: every run's chunk in the sum of the two chunk times.
+    in_turn = sum(r["runs"] for r in parts.values()) / sum(
+        r["runs"] / r["updates_per_s_total"] for r in parts.values()
+    )
+    ratio = shared["updates_per_s_total"] / in_turn
+    print(f"ratio (one program / the two in turn, run-updates/s summed over runs): {ratio:.2f}x")
+    return {
+        **parts,
+        "one_program": shared,
+        "in_turn_updates_per_s_total": round(in_turn, 1),
+        "ratio_total_rate": round(ratio, 3),
     }
 
 
@@ -122,6 +163,8 @@ def main(argv=None) -> int:
         "grouped": grouped,
         "ratio_total_rate": round(ratio, 3),
     }
+    if args.with_diffusion_bc:
+        result["two_algorithms"] = two_algorithms(cfg, agent, datasets, args)
     if args.out:
         with open(args.out, "w") as f:
             json.dump(result, f, indent=2)

@@ -501,10 +501,21 @@ def test_still_to_run_lists_the_pending_cells_as_commands():
     lines = report.pending_section(sums)
     assert lines[0].startswith(f"{total - 3} cells without a summary")
     assert "results_gpu.sh all SECONDS 100000 SELECTION" in lines[0]
-    rows = [x for x in lines if x.startswith("| hopper | EDP-TD3 |")]
-    # hopper-medium's 8 ablation cells and the other two datasets' training + ablation cells
-    want = "`hopper-medium hopper-medium-replay hopper-medium-expert edp_td3`"
-    assert rows == [f"| hopper | EDP-TD3 | 2 | 24 | {want} |"]
+    rows = [x for x in lines if x.startswith("| hopper | EDP-TD3")]
+    # hopper-medium's 8 ablation cells and the other two datasets' training + ablation cells,
+    # with diffusion BC's 3 (one program: report.SHARED_PROGRAM)
+    want = "`hopper-medium hopper-medium-replay hopper-medium-expert edp_td3 diffusion_bc`"
+    assert rows == [f"| hopper | EDP-TD3 + diffusion BC | 5 | 24 | {want} |"]
+    assert not any(x.startswith("| hopper | diffusion BC") for x in lines)
+    sums["locomotion"] |= {
+        f"hopper-{d}__edp_td3": summ() for d in ("medium-replay", "medium-expert")
+    }
+    later = report.pending_section(sums)  # EDP-TD3 trained: its ablations, with diffusion BC
+    rows = [x for x in later if x.startswith("| hopper | EDP-TD3") or "| hopper | diff" in x]
+    assert rows == [f"| hopper | EDP-TD3 + diffusion BC | 3 | 24 | {want} |"]
+    sums["locomotion"] |= {f"hopper-{d}__diffusion_bc": summ() for d in ("medium", "medium-replay")}
+    rows = [x for x in report.pending_section(sums) if x.startswith("| hopper | EDP-TD3")]
+    assert rows == [f"| hopper | EDP-TD3 + diffusion BC | 1 | 24 | {want} |"]
     td3bc = [x for x in lines if x.startswith("| hopper | TD3+BC |")]  # hopper-medium: none
     assert td3bc == [
         "| hopper | TD3+BC | 2 | 2 | `hopper-medium-replay hopper-medium-expert td3bc` |"

@@ -6,6 +6,7 @@ resumes together (bit for bit), a cell of it resumes alone, and cells that canno
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -145,3 +146,94 @@ def test_cells_that_differ_are_refused(runs):
         train_cells([a, tiny_config(b.dataset_path, a.run_dir, algo={"name": "td3bc"},
                                     num_seeds=2)])  # fmt: skip
     assert not (root / "refused").exists()  # nothing written
+
+
+def _td3_and_bc(tmp_path):
+    data = [
+        write_tiny_dataset(tmp_path / "hopper-a.hdf5", episodes=4, horizon=30, seed=0),
+        write_tiny_dataset(tmp_path / "hopper-b.hdf5", episodes=3, horizon=30, seed=1),
+    ]
+    names = ("edp_td3", "diffusion_bc")
+    cfgs = [
+        tiny_config(d, tmp_path / n, algo={"name": n}, num_seeds=2, train={"chunk": 5}).resolve()
+        for d, n in zip(data, names, strict=True)
+    ]
+    return data, cfgs
+
+
+def test_edp_td3_and_diffusion_bc_are_one_program_the_other_edp_algorithms_not(tmp_path):
+    """EDP-TD3 and diffusion BC differ only in eta (1 / 0): one training program with eta traced
+    per run, and one evaluation program; EDP-CRR computes something else."""
+    from mjx_edp.eval import batch
+
+    data, cfgs = _td3_and_bc(tmp_path)
+    assert group.program_identity(cfgs[0]) == group.program_identity(cfgs[1])
+    assert batch.program_key(cfgs[0]) == batch.program_key(cfgs[1])
+    crr = tiny_config(data[0], tmp_path / "crr", algo={"name": "edp_crr"}, num_seeds=2).resolve()
+    assert group.program_identity(crr) != group.program_identity(cfgs[0])
+    assert batch.program_key(crr) != batch.program_key(cfgs[0])
+    with_lr = tiny_config(data[0], tmp_path / "lr", algo={"name": "diffusion_bc",
+                          "overrides": {"lr": 1e-4}}, num_seeds=2).resolve()  # fmt: skip
+    assert group.program_identity(with_lr) != group.program_identity(cfgs[0])
+    layout = group.Layout(tuple(cfgs))
+    assert layout.cell_etas == (1.0, 0.0) and layout.etas.tolist() == [1, 1, 0, 0]
+    assert group.Layout((cfgs[1], cfgs[1])).etas is None  # one eta: the config's constant
+    # what the report's "Still to run" gives one selection
+    from mjx_edp.experiments.report import SHARED_PROGRAM
+
+    for a, b in SHARED_PROGRAM.items():
+        pair = [dataclasses.replace(c, algo=dataclasses.replace(c.algo, name=n))
+                for c, n in zip(cfgs, (a, b), strict=True)]  # fmt: skip
+        assert group.program_identity(pair[0]) == group.program_identity(pair[1])
+
+
+@pytest.mark.slow
+def test_edp_td3_and_diffusion_bc_share_one_program_run_for_run(tmp_path):
+    """Each cell's chunks in the shared program equal its solo program's, diffusion BC's too
+    (whose solo program skips the improvement term), and it logs what its solo run logs."""
+    from mjx_edp.agents import edp
+    from mjx_edp.data import registry as data_registry
+    from mjx_edp.train import setup
+    from mjx_edp.train.program import make_train
+
+    data, cfgs = _td3_and_bc(tmp_path)
+    layout = group.Layout(tuple(cfgs))
+    shapes = data_registry.ENVS["hopper"]
+    dims = (shapes.obs_dim, shapes.act_dim)
+    sets = [setup.load_dataset(c, *dims)[0] for c in cfgs]
+    stats = [setup.obs_stats(t) for t in sets]
+
+    def two_chunks(train_fns, init_args, data):
+        init, chunk = train_fns
+        ts = jax.jit(init)(*init_args)
+        chunk = jax.jit(chunk)
+        ts, _ = chunk(ts, data)
+        return chunk(ts, data)
+
+    whole = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    ts, metrics = two_chunks(
+        layout.make_train(setup.build_agent(cfgs[0]), *dims),
+        layout.init_args(stats),
+        layout.data(sets, whole),
+    )
+    metrics = jax.device_get(metrics)
+    assert metrics.pop("finite")
+    for d, c in enumerate(cfgs):
+        solo = group.Layout((c,))
+        solo_ts, solo_metrics = two_chunks(
+            make_train(c, setup.build_agent(c), *dims), solo.init_args([stats[d]]),
+            solo.data([sets[d]], whole),
+        )  # fmt: skip
+        mine = layout.cell_metrics(metrics, d)
+        solo_metrics = jax.device_get(solo_metrics)
+        assert solo_metrics.pop("finite")
+        assert sorted(mine) == sorted(solo_metrics)
+        for k in mine:
+            np.testing.assert_allclose(mine[k], solo_metrics[k], rtol=1e-5, atol=1e-6)
+        leaves = jax.tree.leaves(layout.cell_state(ts, d).agent)
+        solo_leaves = jax.tree.leaves(solo_ts.agent)
+        assert len(leaves) == len(solo_leaves) > 10
+        for x, y in zip(leaves, solo_leaves, strict=True):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
+    assert "train/pi_loss" in layout.cell_metrics(metrics, 0)
+    assert not set(edp.IMPROVEMENT_METRICS) & set(layout.cell_metrics(metrics, 1))

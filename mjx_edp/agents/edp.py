@@ -33,6 +33,8 @@ from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.diffusion.schedules import make_schedule
 
 DEFAULT_SAMPLING = SamplingConfig()  # DPM-Solver, 15 NFE, order 3, no EAS
+# What the policy-improvement term logs: absent from a run with eta = 0 (diffusion BC).
+IMPROVEMENT_METRICS = ("train/pi_loss", "train/q_policy", "train/weight_mean")
 
 
 @struct.dataclass
@@ -133,7 +135,7 @@ def _crr_weight(cfg: EDPConfig, critic: Critic, q_params, batch, a_pi, key) -> j
     return jnp.minimum(cfg.crr_weight_max, jnp.exp((q_data - baseline) / cfg.crr_beta))
 
 
-def _policy_loss(params, state: EDPState, batch: Transitions, key, q_params, weight):
+def _policy_loss(params, state: EDPState, batch: Transitions, key, q_params, weight, eta=None):
     cfg = state.config
     noise_net, critic, _ = _nets(cfg, state.act_dim)
     schedule = make_schedule(cfg.schedule, cfg.num_diffusion_steps)
@@ -144,7 +146,7 @@ def _policy_loss(params, state: EDPState, batch: Transitions, key, q_params, wei
     eps_pred = noise_net.apply(params, batch.obs, a_k, k.astype(jnp.float32))
     l_diff = losses.diffusion_loss(eps, eps_pred)  # Eqn 5
     metrics = {"train/diffusion_loss": l_diff}
-    if cfg.eta == 0.0:  # diffusion BC: no improvement term to compute
+    if eta is None and cfg.eta == 0.0:  # diffusion BC: no improvement term to compute
         return l_diff, metrics
 
     if cfg.use_action_approximation:
@@ -168,13 +170,13 @@ def _policy_loss(params, state: EDPState, batch: Transitions, key, q_params, wei
         l_pi = -jnp.mean(weight * _log_normal_unit(batch.action, a_pi))
         metrics["train/weight_mean"] = jnp.mean(weight)
     metrics["train/pi_loss"] = l_pi
-    return l_diff + cfg.eta * l_pi, metrics
+    return l_diff + (cfg.eta if eta is None else eta) * l_pi, metrics
 
 
-def _policy_step(state: EDPState, batch, key, q_params, weight=None):
+def _policy_step(state: EDPState, batch, key, q_params, weight=None, eta=None):
     cfg = state.config
     grad_fn = jax.value_and_grad(_policy_loss, has_aux=True)
-    (loss, metrics), grads = grad_fn(state.policy, state, batch, key, q_params, weight)
+    (loss, metrics), grads = grad_fn(state.policy, state, batch, key, q_params, weight, eta)
     tx = make_optimizer(cfg.lr, cfg.grad_clip)
     params, opt = gradient_step(tx, state.policy, state.policy_opt, grads)
     return params, opt, {**metrics, "train/policy_loss": loss}
@@ -231,9 +233,14 @@ def _expectile_step(state: EDPState, batch):
 # ---------------------------------------------------------------- the update
 
 
-def update(state: EDPState, batch: Transitions, key: jax.Array):
+def update(state: EDPState, batch: Transitions, key: jax.Array, eta: jax.Array | None = None):
     """One EDP training step (Alg. 1). TD3 / CRR: critics, then policy (with the new critics).
-    IQL: V, then policy, then Q (SPEC §1.3). Then the Polyak targets."""
+    IQL: V, then policy, then Q (SPEC §1.3). Then the Polyak targets.
+
+    `eta`: the loss weight as a traced value instead of the config's constant, so that runs
+    differing only in it (EDP-TD3 and diffusion BC, eta = 0) are one program's runs
+    (`mjx_edp.train.group`). The improvement term is then computed for every run, and eta = 0
+    adds exactly zero times it: the same update as the config's eta = 0, which skips it."""
     cfg = state.config
     k_target, k_policy = jax.random.split(key)
     reward = transform_reward(batch.reward, cfg.reward_transform)
@@ -242,7 +249,7 @@ def update(state: EDPState, batch: Transitions, key: jax.Array):
         value, value_opt, q_t, m_v = _expectile_step(state, batch)
         v_s = value_net.apply(value, batch.obs)[..., 0]
         weight = jnp.minimum(cfg.iql_weight_max, jnp.exp(cfg.iql_beta * (q_t - v_s)))
-        policy, policy_opt, m_pi = _policy_step(state, batch, k_policy, state.critic, weight)
+        policy, policy_opt, m_pi = _policy_step(state, batch, k_policy, state.critic, weight, eta)
         v_next = value_net.apply(value, batch.next_obs)[..., 0]
         y = reward + cfg.discount * (1.0 - batch.terminal) * v_next  # no sampling: cheapest
         critic, critic_opt, m_q = _critic_step(state, batch, y)
@@ -251,7 +258,7 @@ def update(state: EDPState, batch: Transitions, key: jax.Array):
     else:
         y = _sampled_target(state, batch, reward, k_target)
         critic, critic_opt, m_q = _critic_step(state, batch, y)
-        policy, policy_opt, m_pi = _policy_step(state, batch, k_policy, critic)
+        policy, policy_opt, m_pi = _policy_step(state, batch, k_policy, critic, eta=eta)
         metrics = {**m_q, **m_pi}
     step = state.step + 1
     # Target policy: frozen at its initial weights until `policy_target_start`, then a Polyak

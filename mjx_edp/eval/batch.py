@@ -22,6 +22,7 @@ from mjx_edp.eval import metrics as em
 from mjx_edp.eval.evaluator import make_evaluator, over_policies
 from mjx_edp.train import checkpoint as ck
 from mjx_edp.train.config import RunConfig
+from mjx_edp.train.group import agent_identity
 from mjx_edp.train.program import eval_key
 from mjx_edp.train.setup import build_agent, build_env, eval_sampling
 
@@ -76,9 +77,11 @@ RUNTIME_SAMPLING = ("policy_scale", "init_noise_scale")
 def program_key(cfg: RunConfig) -> str:
     """Runs that share this key can be stacked into one program: the datasets of one env (a
     grouped training row) too, as the dataset enters the policy only through its state (TD3+BC's
-    observation statistics) and the env only through the maze."""
+    observation statistics) and the env only through the maze; EDP-TD3 and diffusion BC runs too,
+    as their agents differ only in the training loss weight (`group.agent_identity`)."""
     d = cfg.to_dict()
     d["sampling"] = {k: v for k, v in d["sampling"].items() if k not in RUNTIME_SAMPLING}
+    d["algo"] = agent_identity(cfg)
     return json.dumps(
         {k: d[k] for k in ("env", "algo", "sampling")} | {"maze": cfg.maze},
         sort_keys=True,
@@ -134,6 +137,10 @@ def evaluate_runs(
         sampling = eval_sampling(cfg, agent)
         # (ckpts, seeds, ...) of every run of the group, flattened to one policy axis
         flat = [jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), runs[i].states) for i in idx]
+        # One structure for all: the agents' static configs may differ in what the program
+        # ignores (eta: EDP-TD3 with diffusion BC), so each takes the first run's.
+        tree = jax.tree.structure(flat[0])
+        flat = [jax.tree.unflatten(tree, jax.tree.leaves(f)) for f in flat]
         sizes = [jax.tree.leaves(f)[0].shape[0] for f in flat]
         states = jax.tree.map(lambda *x: jnp.concatenate(x), *flat)
         keys = jnp.concatenate([policy_keys(runs[i], seed) for i in idx])

@@ -375,20 +375,27 @@ def cost_section(sums: Summaries) -> list[str]:
     return lines
 
 
+# Training algorithms whose cells train in one program (`train.group.agent_identity`: diffusion BC
+# is EDP-TD3 with eta = 0), so "Still to run" gives them one selection.
+SHARED_PROGRAM = {"diffusion_bc": "edp_td3"}
+
+
 def pending_section(sums: Summaries) -> list[str]:
     """The cells without a summary, as the `scripts/results_gpu.sh` selections that would run
-    them: one per env and training algorithm (on a GPU its datasets of one env, ant-maze's of one
-    maze, train in one program, and the evaluation cells of their checkpoints follow in the
-    same command)."""
+    them: one per env and training program (on a GPU the datasets of one env, ant-maze's of one
+    maze, train in one program with one algorithm, or EDP-TD3 with diffusion BC; the evaluation
+    cells of their checkpoints follow in the same command)."""
     groups: dict[tuple[str, str], dict] = {}
     for cell in cells_of("all"):  # plan order
         if _get(sums, cell.table, cell.dataset, cell.algo) is not None:
             continue
         train = cell.source or cell
         g = groups.setdefault(
-            (train.env, train.algo), {"datasets": {}, "train": 0, "evaluate": 0, "retrain": {}}
+            (train.env, SHARED_PROGRAM.get(train.algo, train.algo)),
+            {"datasets": {}, "algos": {}, "train": 0, "evaluate": 0, "retrain": {}},
         )
         g["datasets"][train.dataset] = None
+        g["algos"][train.algo] = None
         g[cell.kind] += 1
         if cell.kind == "evaluate" and _get(sums, train.table, train.dataset, train.algo):
             # measured, but its checkpoints died with the machine that trained it
@@ -407,14 +414,16 @@ def pending_section(sums: Summaries) -> list[str]:
         "|---|---|---:|---:|---|",
     ]
     notes = []
-    for (env, algo), g in groups.items():
+    for (env, main), g in groups.items():
+        g["algos"] = sorted(g["algos"], key=lambda a: a != main)  # the program's own first
+        label = " + ".join(ALGO_LABELS.get(a, a) for a in g["algos"])
         lines.append(
-            f"| {env} | {ALGO_LABELS.get(algo, algo)} | {g['train']} | {g['evaluate']} | "
-            f"`{' '.join([*g['datasets'], algo])}` |"
+            f"| {env} | {label} | {g['train']} | {g['evaluate']} | "
+            f"`{' '.join([*g['datasets'], *g['algos']])}` |"
         )
         if g["retrain"]:
             notes.append(
-                f"- {env} {ALGO_LABELS.get(algo, algo)}: evaluation cells of runs that are "
+                f"- {env} {label}: evaluation cells of runs that are "
                 "measured but whose checkpoints were not kept; move "
                 + ", ".join(f"`{p}`" for p in g["retrain"])
                 + " away so that the command trains them again"

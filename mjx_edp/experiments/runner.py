@@ -11,7 +11,7 @@ training cell, from that run's checkpoints.
 
 Several datasets of one env in one program (`Settings.group_datasets`, on by default where JAX
 runs on an accelerator): the training cells that will train now and can share a compiled program
-(one env and maze, algorithm and configuration: `mjx_edp.train.group.program_identity`) and
+(one env and maze, update and configuration: `mjx_edp.train.group.program_identity`) and
 resume from the same checkpoint step train together (`mjx_edp.train.loop.train_cells`), each in
 its own run directory as a solo run writes it; finished cells are not in any group. A cell whose
 last checkpoint differs from the others' (a solo run's, or a kill between the group's saves)
@@ -28,12 +28,15 @@ cell of the program, in one batched program (`eval.batch`) with the loop's own e
 so the summaries hold the same numbers. On a GPU the loop's evaluations (a few hundred episodes
 each) are latency-bound; one program over every checkpoint replaces ten of them.
 
-Algorithms are not grouped ("several algorithms of one shape", issue 6): what a program gains
-from more runs is `vmap` turning the same update into wider kernels (one EDP-TD3 run 2,270 it/s,
-32 vmapped 21,123 it/s in total on an H200). EDP-TD3/CRR/IQL and diffusion BC are different
-update functions: in one program they share no kernel, and XLA issues a program's kernels on one
-stream, so we expect batching them to buy nothing over running their groups in turn (reasoned,
-not measured).
+Several algorithms of one shape (issue 6): EDP-TD3 and diffusion BC cells of one env train in
+one program too, as diffusion BC is EDP-TD3's update with the loss weight eta = 0 (the runs'
+eta is then a traced per-run value: `mjx_edp.train.group`), and their checkpoints are one
+evaluation program. Other algorithms are not grouped: EDP-CRR / EDP-IQL / TD3+BC are different
+update functions, which in one program would share no kernel (what a program gains from more
+runs is `vmap` turning the same update into wider kernels: one EDP-TD3 run 2,270 it/s, 32
+vmapped 21,123 it/s in total on an H200), and XLA issues a program's kernels on one stream, so
+we expect batching them to buy nothing over running their groups in turn (reasoned, not
+measured).
 
 One length per table: `Settings.steps` (default the paper's, 2M gym / 1M ant-maze steps, Table 3)
 applies to every cell. A summary of the same cell at a shorter length is extended (the run

@@ -17,6 +17,12 @@ in the last bits too). `tests/test_train_group.py` checks allclose (as for 1 vs 
   d)` is cell d's part in the layout of a solo run's state: what its own checkpoints hold, so a
   cell can resume alone, and cells' checkpoints stack back into a group (`Layout.stack_states`).
 - Evaluation: one env for all cells, so all runs are the policy axis of one compiled evaluation.
+- Algorithms of one update ("several algorithms of one shape"): EDP-TD3 and diffusion BC are
+  `edp.update` with other loss weights (eta 1 / 0, Table 3), so they share a program, eta a
+  per-run traced value (`Layout.etas`; `agent_identity` leaves it out). A diffusion BC run then
+  computes the improvement term it multiplies by zero (its solo program skips it), and logs
+  what its solo run logs (`cell_metrics` drops `edp.IMPROVEMENT_METRICS`). EDP-CRR / IQL are
+  other computations (CRR's sampled baseline, IQL's V): separate programs.
 
 A `Layout` of one cell is a solo run: `program.make_train`'s program as it is.
 """
@@ -24,6 +30,7 @@ A `Layout` of one cell is a solo run: `program.make_train`'s program as it is.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import jax
@@ -31,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from mjx_edp.agents import edp
 from mjx_edp.agents.registry import Agent
 from mjx_edp.data import dataset as ds
 from mjx_edp.data.dataset import Transitions
@@ -70,10 +78,13 @@ def concat_datasets(datasets: list[Transitions], seeds: int = 1) -> DatasetRows:
     return DatasetRows(rows, per_run(starts), per_run(sizes))
 
 
-def make_group_train(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int):
+def make_group_train(
+    cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int, etas: np.ndarray | None = None
+):
     """`make_train` for several cells: `init(keys, means, stds)` with one key and normalizer
     row per cell (each cell's seeds split from its key as a solo run's are), and
-    `train_chunk(state, rows)` over every run at once."""
+    `train_chunk(state, rows)` over every run at once; `etas` (runs,): each run's loss weight,
+    traced (`edp.update`'s `eta`), or None for the config's."""
     init_one, chunk_one = make_run_fns(cfg, agent, obs_dim, act_dim, sample_rows)
     seeds = cfg.num_seeds
 
@@ -84,21 +95,49 @@ def make_group_train(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int):
         return TrainState(states, rngs, jnp.zeros((), jnp.int32), obs_mean, obs_std)
 
     def train_chunk(ts: TrainState, data: DatasetRows):
-        states, rngs, metrics = jax.vmap(chunk_one, in_axes=(0, 0, DATA_AXES))(
-            ts.agent, ts.rng, data
-        )
+        if etas is None:
+            states, rngs, metrics = jax.vmap(chunk_one, in_axes=(0, 0, DATA_AXES))(
+                ts.agent, ts.rng, data
+            )
+        else:
+            eta = jnp.asarray(etas, jnp.float32)
+            states, rngs, metrics = jax.vmap(chunk_one, in_axes=(0, 0, DATA_AXES, 0))(
+                ts.agent, ts.rng, data, eta
+            )
         return after_chunk(ts, states, rngs, metrics, cfg.train.chunk)
 
     return init, train_chunk
 
 
+def _traced_eta(agent: Agent) -> bool:
+    """The agent's update takes its loss weight eta as a traced value (EDP's, not Diffusion-QL's
+    or TD3+BC's)."""
+    return agent.update is edp.update
+
+
+def agent_identity(cfg: RunConfig) -> dict:
+    """What the agents of cells must share to be one program's: the update function and its
+    config, less eta where the update takes it traced (EDP-TD3 = diffusion BC but for eta)."""
+    from mjx_edp.train.setup import build_agent  # setup loads datasets; group needs only this
+
+    if cfg.algo.name == "auto":  # unresolved: its section is what it has
+        return cfg.to_dict()["algo"]
+    agent = build_agent(cfg)
+    conf = dataclasses.asdict(agent.config)
+    if _traced_eta(agent):
+        conf.pop("eta")
+    return {"update": f"{agent.update.__module__}.{agent.update.__name__}", "config": conf}
+
+
 def program_identity(cfg: RunConfig) -> dict:
     """What cells must share to be one program: all but the dataset, the seed, where the run lives
-    and how it is shown; and the maze (ant-maze datasets of two mazes are two envs)."""
+    and how it is shown; the maze (ant-maze datasets of two mazes are two envs); and of the
+    algorithm, what `agent_identity` keeps."""
     d = cfg.to_dict()
     for key in ("dataset", "dataset_path", "seed", "run_dir", "runs_root", "name", "progress"):
         d.pop(key)
     d["maze"] = cfg.maze
+    d["algo"] = agent_identity(cfg)
     return d
 
 
@@ -128,9 +167,29 @@ class Layout:
         """Training runs (cells x seeds) in the program."""
         return len(self.cfgs) * self.cfgs[0].num_seeds
 
+    @functools.cached_property
+    def cell_etas(self) -> tuple[float, ...] | None:
+        """Each cell's loss weight eta where the cells' differ (EDP-TD3 with diffusion BC), else
+        None: the program has the config's eta as a constant."""
+        from mjx_edp.train.setup import build_agent
+
+        if not self.stacked:
+            return None
+        agents = [build_agent(c) for c in self.cfgs]
+        etas = tuple(float(a.config.eta) if _traced_eta(a) else None for a in agents)
+        return etas if len(set(etas)) > 1 else None
+
+    @property
+    def etas(self) -> np.ndarray | None:
+        """`cell_etas` per run (cell-major, as the run axis)."""
+        if self.cell_etas is None:
+            return None
+        return np.repeat(np.asarray(self.cell_etas, np.float32), self.cfgs[0].num_seeds)
+
     def make_train(self, agent: Agent, obs_dim: int, act_dim: int):
-        make = make_group_train if self.stacked else make_train
-        return make(self.cfgs[0], agent, obs_dim, act_dim)
+        if not self.stacked:
+            return make_train(self.cfgs[0], agent, obs_dim, act_dim)
+        return make_group_train(self.cfgs[0], agent, obs_dim, act_dim, self.etas)
 
     def init_args(self, stats: list[tuple[np.ndarray, np.ndarray]]) -> tuple:
         keys = [jax.random.PRNGKey(c.seed) for c in self.cfgs]
@@ -182,6 +241,9 @@ class Layout:
         return {k: np.asarray(v)[self._runs_of(d)] for k, v in result.items()}
 
     def cell_metrics(self, metrics: dict, d: int) -> dict:
+        """Cell d's training metrics, as its solo run logs them (diffusion BC: no improvement
+        term's)."""
         if not self.stacked:
             return metrics
-        return {k: np.asarray(v)[self._runs_of(d)] for k, v in metrics.items()}
+        skip = edp.IMPROVEMENT_METRICS if self.cell_etas and self.cell_etas[d] == 0.0 else ()
+        return {k: np.asarray(v)[self._runs_of(d)] for k, v in metrics.items() if k not in skip}

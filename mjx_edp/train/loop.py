@@ -16,10 +16,11 @@ runs the same command (`parallel.coordinator_address/num_processes/process_id`, 
 the run's files, every process takes part in checkpoints.
 
 Several runs in one program (`train_cells`, `group.py`): the datasets of one env trained with one
-configuration, under one more `vmap` over them. Each keeps its own run directory
-(`record.RunRecord`), written as a run of its own writes it, and its own checkpoints, so it can
-resume alone; run_info.json's sessions name the runs that shared the program (`shared_with`,
-`runs_in_program` = cells x seeds). Evaluation is one compiled program over every cell's seeds.
+configuration (or EDP-TD3 with diffusion BC: one update, eta per run), under one more `vmap`.
+Each keeps its own run directory (`record.RunRecord`), written as a run of its own writes it,
+and its own checkpoints, so it can resume alone; run_info.json's sessions name the runs that
+shared the program (`shared_with`, `runs_in_program` = cells x seeds). Evaluation is one
+compiled program over every cell's seeds.
 """
 
 from __future__ import annotations
@@ -73,7 +74,8 @@ def train_cells(
 ) -> list[Path]:
     """Train several runs ("cells") in one compiled program, each in its own run directory as
     `train` writes it; returns the run directories. The cells must differ only in dataset, seed
-    and run directory (`group.program_identity`: one env, algorithm and configuration). They
+    and run directory (`group.program_identity`: one env, update and configuration; EDP's loss
+    weight eta may differ, a traced per-run value: EDP-TD3 with diffusion BC). They
     start together, or resume together from one step: if their last checkpoints differ, this
     refuses (`ConfigError`); run them apart (each resumes alone), or in groups of one step."""
     p = cfgs[0].parallel
@@ -310,5 +312,5 @@ def _progress(cfg: RunConfig, step: int, cells: int):
         return None
     from tqdm import tqdm
 
-    desc = cfg.dataset if cells == 1 else f"{cfg.dataset} +{cells - 1} datasets"
+    desc = cfg.dataset if cells == 1 else f"{cfg.dataset} +{cells - 1} cells"
     return tqdm(total=cfg.train.steps, initial=step, unit="it", desc=desc, smoothing=0.3)

@@ -11,6 +11,7 @@ of its solo run)."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -54,8 +55,9 @@ def eval_key(cfg: RunConfig, step: int) -> jax.Array:
 
 def make_run_fns(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int, sample: Callable):
     """One seed's `init_one(key, obs_mean, obs_std) -> (agent state, key)` and
-    `chunk_one(state, key, data) -> (state, key, metrics)` (`train.chunk` updates, metrics
-    averaged over them), batches drawn by `sample(data, key, batch_size)`."""
+    `chunk_one(state, key, data[, eta]) -> (state, key, metrics)` (`train.chunk` updates, metrics
+    averaged over them), batches drawn by `sample(data, key, batch_size)`; `eta`: the run's
+    traced loss weight (`edp.update`), for a program whose runs differ in it."""
     batch_size = agent.config.batch_size
 
     def init_one(k, obs_mean, obs_std):
@@ -65,10 +67,11 @@ def make_run_fns(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int, sampl
             state = td3bc.with_obs_stats(state, obs_mean, obs_std)
         return state, k_train
 
-    def chunk_one(state, key, data):
+    def chunk_one(state, key, data, eta=None):
         key, k_chunk = jax.random.split(key)
+        update = agent.update if eta is None else functools.partial(agent.update, eta=eta)
         state, metrics = run_updates(
-            agent.update, state, data, k_chunk, cfg.train.chunk, batch_size, sample
+            update, state, data, k_chunk, cfg.train.chunk, batch_size, sample
         )
         return state, key, jax.tree.map(lambda m: m.mean(0), metrics)
 
