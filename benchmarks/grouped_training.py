@@ -131,6 +131,9 @@ def main(argv=None) -> int:
     if not 1 <= args.datasets <= len(SIZES):
         print(f"--datasets {args.datasets}: choose 1..{len(SIZES)}", file=sys.stderr)
         return 2
+    if args.with_diffusion_bc and args.agent != "edp_td3":
+        print("--with-diffusion-bc pairs diffusion BC with edp_td3: drop --agent", file=sys.stderr)
+        return 2
     on_cpu = jax.default_backend() == "cpu"
     chunk = args.chunk or (20 if on_cpu else 500)
     cfg = RunConfig(

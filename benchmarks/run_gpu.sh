@@ -4,7 +4,7 @@
 # `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
 # on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
 # `gen` is the 1M-transition generation benchmark plus grouped training (3 datasets x 3 seeds in
-# one program vs one 3-seed run). Copy the JSON/logs into benchmarks/results/
+# one program vs one 3-seed run; EDP-TD3 with diffusion BC in one program vs two). Copy the JSON/logs into benchmarks/results/
 # and run `python scripts/speed_tables.py --gpu`.
 set -u
 PART=${1:-all}
@@ -65,7 +65,8 @@ if [ "$PART" = gen ] || [ "$PART" = all ]; then
   run generate_throughput_gpu 300 benchmarks/generate_throughput.py --transitions 1000000 \
     --num-envs 4096 --backend mjx --baseline-backend c --baseline-transitions 200000 \
     --cases hopper:mlp,ant_maze:antmaze --out "$OUT/generate_throughput_gpu.json"
-  run grouped_training_gpu 120 benchmarks/grouped_training.py --out "$OUT/grouped_training_gpu.json"
+  run grouped_training_gpu 240 benchmarks/grouped_training.py --with-diffusion-bc \
+    --out "$OUT/grouped_training_gpu.json"
 fi
 # XLA's persistent compilation cache on the runner's batched evaluations: 2 programs of one
 # structure (an EDP-TD3 run's 10 checkpoints x 3 seeds, as the ablation cells), each way in a

@@ -191,6 +191,33 @@ def group_table(r) -> list[str]:
         f"{grp['compile_s']:.1f} |",
         "",
         f"Ratio grouped / solo of all runs' updates/s: **{r['ratio_total_rate']:.2f}x**.",
+    ] + _two_algorithms_rows(r.get("two_algorithms"))
+
+
+def _two_algorithms_rows(t) -> list[str]:
+    """`--with-diffusion-bc`: EDP-TD3's and diffusion BC's cells, two programs in turn vs one."""
+    if not t:
+        return []
+
+    def row(label, x):
+        return (
+            f"| {label} | {x['runs']} | {x['updates_per_s_per_run']:,.1f} | "
+            f"{x['updates_per_s_total']:,.1f} | {x['compile_s']:.1f} |"
+        )
+
+    return [
+        "",
+        "Two algorithms of one shape in one program (`--with-diffusion-bc`: diffusion BC is "
+        "EDP-TD3 with eta = 0, traced per run):",
+        "",
+        "| program | runs | updates/s per run | updates/s, all runs | compile s |",
+        "|---|---:|---:|---:|---:|",
+        row("EDP-TD3 cells", t["edp_td3"]),
+        row("diffusion BC cells", t["diffusion_bc"]),
+        row("both in one program", t["one_program"]),
+        "",
+        f"Ratio one program / the two in turn ({t['in_turn_updates_per_s_total']:,.1f} "
+        f"updates/s): **{t['ratio_total_rate']:.2f}x**.",
     ]
 
 

@@ -49,6 +49,12 @@ def test_grouped_training_benchmark_smoke(tmp_path):
     assert result["solo"]["runs"] == 1 and result["grouped"]["runs"] == 2
     assert result["ratio_total_rate"] > 0 and result["grouped"]["compile_s"] > 0
     assert bench.main(["--datasets", "4"]) == 2  # only three dataset sizes are defined
+    assert bench.main(args + ["--with-diffusion-bc"]) == 2  # its pair is EDP-TD3's
+    args = ["--seeds", "1", "--datasets", "1", "--chunk", "2", "--chunks", "1"]
+    assert bench.main(args + ["--with-diffusion-bc", "--out", str(out)]) == 0
+    two = json.loads(out.read_text())["two_algorithms"]
+    assert two["one_program"]["runs"] == two["edp_td3"]["runs"] + two["diffusion_bc"]["runs"] == 2
+    assert two["ratio_total_rate"] > 0
 
 
 def test_speed_tables_render_the_committed_results(tmp_path):
