@@ -53,6 +53,7 @@ def _wall_push(maze, **overrides):
     return np.asarray(stand.data.qpos), np.asarray(pushed.data.qpos)
 
 
+@pytest.mark.slow  # 150 s on 2 cores (the MJX ant's compile); the C twin below is in the default run
 def test_walls_hold_and_ant_stands_large_maze():
     stand, pushed = _wall_push("large")
     assert stand[2] > 0.3, f"torso fell to z={stand[2]:.2f}: floor contacts missing"

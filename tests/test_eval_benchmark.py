@@ -27,6 +27,7 @@ def _run_benchmark(relpath: str, args: list[str], tmp_path: Path) -> dict:
     return result
 
 
+@pytest.mark.slow
 def test_eval_throughput_benchmark_smoke(tmp_path):
     args = ["--episodes", "3,6", "--horizon", "3", "--candidates", "2", "--nfe", "3"]
     args += ["--sequential-steps", "5", "--repeats", "1"]
@@ -71,6 +72,7 @@ def test_speed_tables_render_the_committed_results(tmp_path):
     assert "Grouped training" in tables.tables("cpu")
 
 
+@pytest.mark.slow
 def test_checkpoint_batching_benchmark_smoke(tmp_path):
     """Both ways evaluate the same policies on the same episodes: the same env steps."""
     args = ["--agent", "td3bc", "--env", "hopper", "--checkpoints", "3", "--seeds", "2"]
