@@ -69,7 +69,9 @@ def test_diffusion_bc_reproduces_both_modes():
     assert 0.4 < frac_good(a) < 0.6, frac_good(a)
 
 
-@pytest.mark.parametrize("name", ["edp_td3", "edp_crr", "edp_iql", "diffusion_ql"])
+@pytest.mark.parametrize(
+    "name", ["edp_td3", "edp_crr", "edp_iql", pytest.param("diffusion_ql", marks=pytest.mark.slow)]
+)
 def test_q_guided_policies_prefer_the_better_mode(name):
     a = bandit_actions(name)
     assert frac_good(a) > 0.65, frac_good(a)

@@ -61,6 +61,7 @@ def test_walls_hold_and_ant_stands_large_maze():
     assert pushed[0] < -1.0, f"push did not reach the wall (x={pushed[0]:.2f})"
 
 
+@pytest.mark.slow  # the control of the MJX wall test above (its own MJX compile: 110 s cold)
 def test_push_crosses_where_there_is_no_wall():
     _, pushed = _wall_push("large", with_walls=False)
     assert pushed[0] < -2.5, "control: the same push without walls should pass x=-2"
@@ -155,7 +156,7 @@ def test_reward_radius_and_episode_limits():
     assert envs.make("ant_maze", maze="umaze").episode_length == 700
     assert envs.make("ant_maze", maze="medium").episode_length == 1000
     assert envs.make("ant_maze", maze="large").episode_length == 1000
-    env, push = _env_and_pusher("large")
+    env, push = _env_and_pusher("large", backend="c")  # the C wall test's compiled program
     base = env.reset(jax.random.PRNGKey(0))
     goal = jnp.asarray(mazes.cell_to_xy(mazes.get_maze("large").goal_cell) + 0.7, jnp.float32)
     qpos = np.asarray(base.data.qpos).copy()

@@ -10,6 +10,7 @@ import sys
 import tarfile
 from pathlib import Path
 
+import pytest
 from test_train_support import write_tiny_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,6 +40,7 @@ def test_bad_selections_fail_before_anything_runs(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.slow  # 47 s; test_bad_selections_... checks the selections' parsing in the default run
 def test_two_selections_run_side_by_side(tmp_path, monkeypatch):
     data = tmp_path / "data"
     for name in ("hopper-medium", "hopper-medium-replay"):
