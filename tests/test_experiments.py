@@ -649,6 +649,22 @@ def test_group_datasets_trains_one_program(workspace, iql_run, tmp_path, monkeyp
         assert summ["cost"]["deferred_eval"]["share"] == 0.5
 
 
+def test_edp_td3_and_diffusion_bc_cells_train_and_evaluate_in_one_program(workspace, tmp_path):
+    """The runner groups the two algorithms' cells of a dataset (diffusion BC is EDP-TD3 with
+    eta = 0), and the deferred evaluation takes both runs' checkpoints in one program although
+    their agents' static configs differ in eta."""
+    s = settings(tmp_path, group_datasets=True, deferred_eval=True)
+    cells = tables.select("locomotion", ["hopper-medium", "edp_td3", "diffusion_bc"])
+    assert [c.algo for c in cells] == ["edp_td3", "diffusion_bc"]
+    plan = runner.describe_plan(runner.plan(cells, s), s)
+    assert "in one program with hopper-medium__diffusion_bc (4 runs)" in plan
+    out = runner.run(cells, s, echo=lambda _: None)
+    assert out.done == [c.key for c in cells] and not out.failed
+    for c in cells:
+        cost = json.loads(sm.summary_path(s.metrics, c).read_text())["cost"]
+        assert cost["runs_in_program"] == 4 and cost["deferred_eval"]["programs"] == 1
+
+
 def test_a_diverged_cell_leaves_its_group(monkeypatch, tmp_path):
     """A group whose run diverges: the diverged cell fails, the others train on without it."""
     from mjx_edp.train.loop import TrainingDiverged

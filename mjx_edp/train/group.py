@@ -95,15 +95,10 @@ def make_group_train(
         return TrainState(states, rngs, jnp.zeros((), jnp.int32), obs_mean, obs_std)
 
     def train_chunk(ts: TrainState, data: DatasetRows):
-        if etas is None:
-            states, rngs, metrics = jax.vmap(chunk_one, in_axes=(0, 0, DATA_AXES))(
-                ts.agent, ts.rng, data
-            )
-        else:
-            eta = jnp.asarray(etas, jnp.float32)
-            states, rngs, metrics = jax.vmap(chunk_one, in_axes=(0, 0, DATA_AXES, 0))(
-                ts.agent, ts.rng, data, eta
-            )
+        eta = None if etas is None else jnp.asarray(etas, jnp.float32)  # None: no leaves to map
+        states, rngs, metrics = jax.vmap(chunk_one, in_axes=(0, 0, DATA_AXES, 0))(
+            ts.agent, ts.rng, data, eta
+        )
         return after_chunk(ts, states, rngs, metrics, cfg.train.chunk)
 
     return init, train_chunk
