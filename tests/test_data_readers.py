@@ -348,6 +348,38 @@ def test_prepare_for_training_and_to_device(tmp_path, caplog):
         prepare_for_training(t.replace(action=t.action * 2))
 
 
+def test_episode_returns_and_return_range_scale():
+    from mjx_edp.data.dataset import Transitions, episode_returns, reward_scale
+
+    # three episodes: 0-2 ends at a terminal, 3-4 at a timeout, 5-7 at an unflagged restart
+    # (row 7's s' is not row 8's s), 8-9 runs to the end of the data
+    obs = np.arange(10, dtype=np.float32)[:, None].repeat(2, 1)
+    next_obs = obs + 1.0
+    next_obs[7] = -1.0
+    terminal = np.zeros(10, np.float32)
+    terminal[2] = 1.0
+    timeout = np.zeros(10, np.float32)
+    timeout[4] = 1.0
+    reward = np.arange(10, dtype=np.float32)
+    t = Transitions(obs, np.zeros((10, 1), np.float32), reward, next_obs, terminal, timeout)
+    np.testing.assert_allclose(episode_returns(t), [3.0, 7.0, 18.0, 17.0])
+    assert reward_scale(t, "none") == 1.0
+    assert reward_scale(t, "return_range") == pytest.approx(1000.0 / 15.0)
+    with pytest.raises(ValueError, match="return_range"):
+        reward_scale(t, "zscore")
+    from mjx_edp.agents.config import edp_preset
+    from mjx_edp.train.config import RunConfig
+    from mjx_edp.train.setup import scale_rewards
+
+    cfg = RunConfig()
+    assert scale_rewards(t, edp_preset("iql"), cfg) is t
+    scaled = scale_rewards(t, edp_preset("iql", reward_normalization="return_range"), cfg)
+    np.testing.assert_allclose(scaled.reward, reward * 1000.0 / 15.0, rtol=1e-6)
+    flat = t.replace(reward=np.zeros(10, np.float32))
+    with pytest.raises(DatasetError, match="no range to normalize by.*reward_normalization=none"):
+        reward_scale(flat, "return_range", "x.hdf5")
+
+
 # --------------------------------------------------------------------------- bad input
 
 

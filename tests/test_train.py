@@ -161,6 +161,10 @@ def test_new_runs_get_new_directories(dataset, tmp_path):
         (dict(sampling=dict(init_noise_scale=2.0)), "init_noise_scale"),
         (dict(algo=dict(name="ppo")), "algo.name"),
         (dict(algo=dict(overrides={"no_such_field": 1})), "no_such_field"),
+        (
+            dict(algo=dict(name="edp_iql", overrides={"reward_normalization": "zscore"})),
+            "reward_normalization",
+        ),
         (dict(path=None, dataset="hopper-perfect"), "unknown dataset"),
         (dict(dataset="walker2d-medium"), "is for env 'walker2d'"),
     ],

@@ -69,6 +69,10 @@ class EDPConfig:
     iql_weight_max: float = 100.0
     # antmaze (SPEC §1.3)
     reward_transform: str = "none"  # "none" | "minus_one" (IQL) | "shift_scale" ((r - 0.5) * 4)
+    # Dataset rewards x 1000 / (max - min episode return) before training ("return_range"), as the
+    # authors' EDP-IQL command (`--norm_reward=True`); applied once to the dataset at load time
+    # (`data.dataset.reward_scale`), so runs on datasets of different scales stay one program.
+    reward_normalization: str = "none"  # "none" | "return_range"
     max_q_backup: bool = False
     max_q_samples: int = 10
 
@@ -77,6 +81,10 @@ class EDPConfig:
             raise ValueError(f"algo must be td3, crr or iql, got {self.algo!r}")
         if self.reward_transform not in ("none", "minus_one", "shift_scale"):
             raise ValueError(f"unknown reward_transform {self.reward_transform!r}")
+        if self.reward_normalization not in ("none", "return_range"):
+            raise ValueError(
+                f"reward_normalization must be none or return_range, got {self.reward_normalization!r}"
+            )
 
     def replace(self, **kw) -> EDPConfig:
         return dataclasses.replace(self, **kw)

@@ -62,6 +62,46 @@ def prepare_for_training(data: Transitions, clip: float = 0.999) -> Transitions:
     return data.replace(action=np.clip(action, -clip, clip))
 
 
+def episode_returns(data: Transitions) -> np.ndarray:
+    """Undiscounted return of every episode piece in the rows' order. A piece ends at a
+    terminal, a timeout, the last row, or where row i's s' is not row i+1's s (a new episode
+    started without a flag: D4RL's own `dones_float` rule, as IQL's and the EDP authors' code)."""
+    obs, next_obs = np.asarray(data.obs), np.asarray(data.next_obs)
+    reward = np.asarray(data.reward, dtype=np.float64)
+    ends = (np.asarray(data.terminal) > 0) | (np.asarray(data.timeout) > 0)
+    if reward.size > 1:
+        ends[:-1] |= np.linalg.norm(obs[1:] - next_obs[:-1], axis=-1) > 1e-6
+    if reward.size:
+        ends[-1] = True
+    cum = np.concatenate([[0.0], np.cumsum(reward)])
+    stops = np.flatnonzero(ends) + 1
+    starts = np.concatenate([[0], stops[:-1]])
+    return cum[stops] - cum[starts]
+
+
+def reward_scale(data: Transitions, kind: str, source=None) -> float:
+    """The factor a dataset's rewards are multiplied by before training.
+
+    "none": 1. "return_range": 1000 / (max - min episode return), IQL's locomotion normalization
+    (Kostrikov et al. 2022), which the EDP authors' code applies for EDP-IQL (`--norm_reward`):
+    it sets the scale of Q - V, and so of the weights exp(beta (Q - V)), independently of the
+    task's reward units."""
+    if kind == "none":
+        return 1.0
+    if kind != "return_range":
+        raise ValueError(f"reward_normalization must be 'none' or 'return_range', got {kind!r}")
+    returns = episode_returns(data)
+    spread = float(returns.max() - returns.min()) if returns.size else 0.0
+    if not np.isfinite(spread) or spread <= 0.0:
+        raise DatasetError(
+            source,
+            "rewards",
+            f"has {returns.size} episode(s) whose returns span {spread:.4g}: no range to normalize by",
+            "use reward_normalization=none for this dataset",
+        )
+    return 1000.0 / spread
+
+
 def to_device(data: Transitions, device=None) -> Transitions:
     """Copy a numpy `Transitions` to the device once, as float32 jnp arrays (lesson 4).
     `device`: a device or a sharding (`parallel.replicated(mesh)`: a copy on every device)."""

@@ -43,7 +43,14 @@ from mjx_edp.train.config import ConfigError, RunConfig
 from mjx_edp.train.group import Layout, check_group
 from mjx_edp.train.program import state_sharding
 from mjx_edp.train.record import RunRecord
-from mjx_edp.train.setup import build_agent, build_env, eval_sampling, load_dataset, obs_stats
+from mjx_edp.train.setup import (
+    build_agent,
+    build_env,
+    eval_sampling,
+    load_dataset,
+    obs_stats,
+    scale_rewards,
+)
 
 log = logging.getLogger(__name__)
 
@@ -98,7 +105,7 @@ def train_cells(
     datasets = []
     for i, c in enumerate(cfgs):  # fails before any file is touched
         transitions, label = load_dataset(c, obs_dim, act_dim)
-        datasets.append(transitions)
+        datasets.append(scale_rewards(transitions, agent.config, c))
         if c.dataset is None:
             cfgs[i] = dataclasses.replace(c, dataset=label)
     check_group(cfgs)

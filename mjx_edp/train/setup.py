@@ -90,5 +90,18 @@ def load_dataset(cfg: RunConfig, obs_dim: int, act_dim: int):
     return transitions, label
 
 
+def scale_rewards(transitions, agent_config, cfg: RunConfig):
+    """The dataset with the agent's `reward_normalization` applied (logged; 1 leaves it as is)."""
+    kind = getattr(agent_config, "reward_normalization", "none")  # TD3+BC has none
+    source = cfg.dataset_path or cfg.dataset
+    scale = ds.reward_scale(transitions, kind, source)
+    if scale == 1.0:
+        return transitions
+    log.info("dataset %s: rewards x %.4g (%s)", source, scale, kind)
+    return transitions.replace(
+        reward=np.asarray(transitions.reward, np.float32) * np.float32(scale)
+    )
+
+
 def obs_stats(transitions) -> tuple[np.ndarray, np.ndarray]:
     return ds.observation_stats(transitions)
