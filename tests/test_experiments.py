@@ -545,6 +545,24 @@ def test_report_of_nothing_and_dataset_table(tmp_path):
     assert text == report.render(sums, report.behaviour_scores(sums, md))  # reproducible
 
 
+def test_report_lists_superseded_cells_apart(tmp_path):
+    rat = {"mean": 6.7, "std": 1.9, "per_seed": [9.3, 5.9, 4.8]}
+    old = tmp_path / "metrics" / report.SUPERSEDED_DIR / "locomotion"
+    old.mkdir(parents=True)
+    cell = {"dataset": "hopper-medium", "algo": "edp_iql", "rat": rat, "oms": rat}
+    cell.update(steps=100000, superseded="raw rewards")
+    (old / "hopper-medium__edp_iql.json").write_text(json.dumps(cell))
+    sums = report.load_summaries(tmp_path / "metrics")
+    assert sums["locomotion"] == {}  # not in the tables: the runner runs the cell again
+    superseded = report.load_superseded(tmp_path / "metrics")
+    text = report.render(sums, {}, superseded=superseded)
+    assert "(0 of 150 cells measured)" in text
+    assert "| hopper-medium | — | EDP-IQL | — | — |" in text
+    row = "| locomotion | hopper-medium | EDP-IQL | 6.7 ± 1.9 | 6.7 ± 1.9 | 100,000 | raw rewards |"
+    assert "## Superseded cells" in text and row in text
+    assert "## Superseded cells" not in report.render(sums, {})
+
+
 def test_report_names_cells_trained_on_another_dataset_sample(tmp_path):
     md = tmp_path / "datasets.md"
     md.write_text(

@@ -132,11 +132,13 @@ def test_extend_finished_run_and_refuse_other_config(full_run, tmp_path):
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):
     data = tmp_path / "data.hdf5"
     shutil.copy(dataset, data)
-    cfg = tiny_config(data, tmp_path / "run", train=dict(steps=20))
+    # raw rewards: the IQL preset's return-range normalization would scale the overflow away
+    raw = dict(overrides={"reward_normalization": "none"})
+    cfg = tiny_config(data, tmp_path / "run", train=dict(steps=20), algo=raw)
     train(cfg)
     write_tiny_dataset(data, reward_scale=1e37)  # same path, rewards whose squares overflow
     with pytest.raises(TrainingDiverged, match="non-finite loss.*last good checkpoint is step 20"):
-        train(tiny_config(data, tmp_path / "run", train=dict(steps=40)))
+        train(tiny_config(data, tmp_path / "run", train=dict(steps=40), algo=raw))
     assert ck.Checkpointer(tmp_path / "run", read_only=True).steps() == [20]
     assert max(r["step"] for r in read_metrics(tmp_path / "run")) == 20
 
@@ -150,6 +152,27 @@ def test_new_runs_get_new_directories(dataset, tmp_path):
     first.mkdir()
     second, _ = rundir.choose(cfg)
     assert second != first and not second.exists()
+
+
+def test_resume_refuses_changed_agent_preset(dataset, tmp_path):
+    """A run records its agent's resolved hyper-parameters; if the preset gave other values
+    since (a new default), resuming it is refused with the difference named."""
+    from mjx_edp.train import rundir
+    from mjx_edp.train.record import RunRecord
+    from mjx_edp.train.setup import agent_record
+
+    cfg = tiny_config(dataset, tmp_path / "run").resolve()
+    agent = agent_record(cfg)
+    assert agent["algo"] == "iql" and agent["hidden"] == [32, 32]
+    RunRecord.prepare(cfg, tmp_path / "run", agent)
+    (tmp_path / "run" / "ckpt").mkdir()  # not empty: a run to resume
+    assert rundir.choose(cfg, agent) == (tmp_path / "run", True)
+    changed = dict(agent, iql_beta=1.0)
+    with pytest.raises(ConfigError, match=r"other agent settings.*agent.iql_beta: 1.0 -> 3.0"):
+        RunRecord.prepare(cfg, tmp_path / "run", changed)
+        rundir.choose(cfg, agent)
+    RunRecord.prepare(cfg, tmp_path / "run")  # a run from before the record: config alone
+    assert rundir.choose(cfg, agent) == (tmp_path / "run", True)
 
 
 @pytest.mark.parametrize(

@@ -10,6 +10,10 @@ form). We expose both: `EDPConfig.eta` and `EDPConfig.alpha`, effective weight e
 TD3 term. Default: alpha = 2.0, because the paper's reported numbers were produced with the
 authors' code, which is what we reproduce; set alpha = 1.0 for the loss as printed in the paper.
 alpha applies only to the TD3 variant (CRR and IQL weight the log-likelihood by exp(A / beta)).
+
+Reward normalization (authors' code). SPEC §1.3 is silent on it; the authors' EDP-IQL command
+scales locomotion rewards by 1000 / (max - min episode return) (IQL's own recipe), so the IQL
+preset does too on locomotion (`reward_normalization="return_range"`; "none" for raw rewards).
 """
 
 from __future__ import annotations
@@ -126,6 +130,11 @@ def edp_preset(algo: str = "td3", family: str = "locomotion", **overrides) -> ED
         kw["reward_transform"] = "minus_one" if algo == "iql" else "shift_scale"
         if algo == "iql":
             kw.update(iql_expectile=0.9, iql_beta=10.0)
+    elif algo == "iql":
+        # The authors' EDP-IQL command normalizes locomotion rewards (`--norm_reward=True`; their
+        # ant-maze runs do not); without it hopper-medium's weights saturate and the policy
+        # collapses early (docs/notes/edp_iql_early_training.md).
+        kw["reward_normalization"] = "return_range"
     kw.update(overrides)
     return EDPConfig(**kw)
 

@@ -164,7 +164,8 @@ def cmd_report(args) -> int:
     trajs = [os.path.relpath(p, out.parent) for p in sorted(fig_dir.glob("trajectories_*.png"))]
     behaviour = report.behaviour_scores(sums, args.datasets_md)
     documented = report.documented_datasets(args.datasets_md)
-    text = report.render(sums, behaviour, made, trajs, documented)
+    old = report.load_superseded(args.metrics)
+    text = report.render(sums, behaviour, made, trajs, documented, old)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(f"wrote {out}")

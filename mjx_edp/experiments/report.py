@@ -46,6 +46,36 @@ def load_summaries(metrics_root: str | Path) -> Summaries:
     return out
 
 
+SUPERSEDED_DIR = "superseded"  # results/metrics/superseded/<table>/<cell>.json
+
+
+def load_superseded(metrics_root: str | Path) -> Summaries:
+    """Summaries of cells whose recipe changed after they ran, moved under `superseded/` with a
+    `superseded` note (why): shown apart, never in the tables, and the runner runs those cells
+    again (it looks only at `<table>/<cell>.json`)."""
+    return load_summaries(Path(metrics_root) / SUPERSEDED_DIR)
+
+
+def superseded_section(old: Summaries) -> list[str]:
+    rows = [(t, k, s) for t in TABLES for k, s in sorted(old.get(t, {}).items())]
+    if not rows:
+        return []
+    lines = [
+        "Cells measured under an earlier recipe, kept for comparison (`results/metrics/"
+        f"{SUPERSEDED_DIR}/`); the tables above count them as not run.",
+        "",
+        "| table | dataset | algorithm | RAT | OMS | steps | why superseded |",
+        "|---|---|---|---:|---:|---:|---|",
+    ]
+    for t, _, s in rows:
+        label = ALGO_LABELS.get(s.get("algo"), s.get("algo"))
+        lines.append(
+            f"| {t} | {s.get('dataset')} | {label} | {ms(s.get('rat'))} | {ms(s.get('oms'))} | "
+            f"{s.get('steps', 0):,} | {s.get('superseded', DASH)} |"
+        )
+    return lines
+
+
 def _get(sums: Summaries, table: str, dataset: str, algo: str) -> dict | None:
     return sums.get(table, {}).get(f"{dataset}__{algo}")
 
@@ -516,6 +546,7 @@ def render(
     figures: dict[str, str] | None = None,
     trajectories: list[str] | None = None,
     documented: dict[str, dict] | None = None,
+    superseded: Summaries | None = None,
 ) -> str:
     figures = figures or {}
     other = other_sample_cells(sums, documented or {})
@@ -603,6 +634,9 @@ def render(
             "RUN_DIR ...` evaluates a run directory)",
             "",
         ]
+    old = superseded_section(superseded or {})
+    if old:
+        out += ["## Superseded cells", "", *old, ""]
     out += [
         "## Still to run",
         "",

@@ -44,6 +44,7 @@ from mjx_edp.train.group import Layout, check_group
 from mjx_edp.train.program import state_sharding
 from mjx_edp.train.record import RunRecord
 from mjx_edp.train.setup import (
+    agent_record,
     build_agent,
     build_env,
     eval_sampling,
@@ -125,7 +126,7 @@ def train_cells(
     chosen = _choose_run_dirs(cfgs)
     if primary:
         for c, (d, _, _) in zip(cfgs, chosen, strict=True):
-            RunRecord.prepare(c, d)
+            RunRecord.prepare(c, d, agent_record(c))
         _sync("mjx_edp.train.run_dir")
     resume_step = chosen[0][2]
     sampling = eval_sampling(cfg, agent)
@@ -264,7 +265,7 @@ def _choose_run_dirs(cfgs: list[RunConfig]) -> list[tuple[Path, bool, int | None
     is written: distinct directories, and one resume step for all."""
     chosen = []
     for c in cfgs:
-        path, resuming = rundir.choose(c)
+        path, resuming = rundir.choose(c, agent_record(c))
         chosen.append((path, resuming, ck.latest_step(path) if resuming else None))
     paths = [str(p.resolve()) for p, _, _ in chosen]
     if len(set(paths)) < len(paths):

@@ -45,12 +45,16 @@ class RunRecord:
         return self.run_dir / "run_info.json"
 
     @staticmethod
-    def prepare(cfg: RunConfig, run_dir: Path) -> None:
-        """Process 0: the run directory and its config, before the other processes follow its
-        choice of directory (`loop.train_cells`)."""
+    def prepare(cfg: RunConfig, run_dir: Path, agent: dict | None = None) -> None:
+        """Process 0: the run directory and its config (and the agent's resolved
+        hyper-parameters, `setup.agent_record`), before the other processes follow its choice of
+        directory (`loop.train_cells`)."""
         if jax.process_index() == 0:
             run_dir.mkdir(parents=True, exist_ok=True)
-            write_json(run_dir / rundir.CONFIG_FILE, {"config": cfg.to_dict()})
+            record = {"config": cfg.to_dict()}
+            if agent is not None:
+                record["agent"] = agent
+            write_json(run_dir / rundir.CONFIG_FILE, record)
 
     @classmethod
     def open(cls, cfg: RunConfig, run_dir: Path, resuming: bool) -> RunRecord:

@@ -32,8 +32,11 @@ def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
     return out
 
 
-def choose(cfg: RunConfig) -> tuple[Path, bool]:
-    """(run directory, resuming?) for a resolved config, following the module's rule."""
+def choose(cfg: RunConfig, agent: dict | None = None) -> tuple[Path, bool]:
+    """(run directory, resuming?) for a resolved config, following the module's rule. `agent`:
+    the agent's resolved hyper-parameters (`setup.agent_record`); a run that recorded its own
+    resumes only if they agree (a preset may change between versions; runs from before the
+    record existed are compared by their config alone)."""
     explicit = cfg.run_dir or (str(Path(cfg.runs_root) / cfg.name) if cfg.name else None)
     if explicit is None:
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
@@ -55,7 +58,8 @@ def choose(cfg: RunConfig) -> tuple[Path, bool]:
             "choose another run_dir"
         )
     try:
-        old = RunConfig.from_dict(json.loads(f.read_text())["config"])
+        record = json.loads(f.read_text())
+        old = RunConfig.from_dict(record["config"])
     except (json.JSONDecodeError, KeyError, ValueError, TypeError) as e:
         raise ConfigError(f"{f}: unreadable ({e}); choose another run_dir") from None
     diff = _diff(old.identity(), cfg.identity())
@@ -64,4 +68,13 @@ def choose(cfg: RunConfig) -> tuple[Path, bool]:
             f"run_dir={explicit} holds a different run ({'; '.join(diff[:5])}); to resume it "
             "repeat its command, or choose another run_dir/name for a new run"
         )
+    old_agent = record.get("agent")
+    if agent is not None and isinstance(old_agent, dict):
+        diff = _diff(old_agent, agent, "agent.")
+        if diff:
+            raise ConfigError(
+                f"run_dir={explicit} was trained with other agent settings than "
+                f"{cfg.algo.name}'s preset now gives ({'; '.join(diff[:5])}); to resume it "
+                "pass its values as algo.overrides, or choose another run_dir/name for a new run"
+            )
     return path, True

@@ -4,6 +4,7 @@ evaluation sampler, and the on-device dataset (checked against the env)."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 from pathlib import Path
 
@@ -35,6 +36,12 @@ def build_agent(cfg: RunConfig) -> Agent:
         raise ConfigError(f"algo.overrides {sorted(overrides)} for {cfg.algo.name}: {e}") from None
     except ValueError as e:
         raise ConfigError(f"algo {cfg.algo.name}: {e}") from None
+
+
+def agent_record(cfg: RunConfig) -> dict:
+    """The agent's resolved hyper-parameters (its preset plus `algo.overrides`) as JSON values:
+    kept in a run's config.json, so that a resume notices a preset that changed meanwhile."""
+    return json.loads(json.dumps(dataclasses.asdict(build_agent(cfg).config)))
 
 
 def eval_sampling(cfg: RunConfig, agent: Agent) -> SamplingConfig | None:
