@@ -372,8 +372,10 @@ def test_episode_returns_and_return_range_scale():
     from mjx_edp.train.setup import scale_rewards
 
     cfg = RunConfig()
-    assert scale_rewards(t, edp_preset("iql"), cfg) is t
-    scaled = scale_rewards(t, edp_preset("iql", reward_normalization="return_range"), cfg)
+    assert scale_rewards(t, edp_preset("iql", reward_normalization="none"), cfg) is t
+    assert scale_rewards(t, edp_preset("td3"), cfg) is t
+    assert edp_preset("iql", "antmaze").reward_normalization == "none"
+    scaled = scale_rewards(t, edp_preset("iql"), cfg)  # the locomotion preset normalizes
     np.testing.assert_allclose(scaled.reward, reward * 1000.0 / 15.0, rtol=1e-6)
     flat = t.replace(reward=np.zeros(10, np.float32))
     with pytest.raises(DatasetError, match="no range to normalize by.*reward_normalization=none"):
