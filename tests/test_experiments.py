@@ -245,6 +245,8 @@ def test_summary_contents(iql_run):
     assert [g["revision"] for g in cost["session_git"]] == [out["git"]["revision"]] * 2
     assert out["git"]["revision"] and out["config"]["algo"]["hidden"] == [32, 32]
     assert out["dataset_info"]["transitions"] > 0 and "normalized_score" in out["dataset_info"]
+    # the agent's resolved settings, as the run recorded them: the IQL locomotion preset's
+    assert out["agent"]["algo"] == "iql" and out["agent"]["reward_normalization"] == "return_range"
 
 
 def test_second_run_skips_and_conflicts_are_refused(iql_run):

@@ -244,7 +244,16 @@ def train_summary(
         "cost": cost,
         "run_dir": str(run_dir),
         "config": cfg_dict,
+        "agent": _recorded_agent(run_dir),
     }
+
+
+def _recorded_agent(run_dir: Path) -> dict | None:
+    """The agent's resolved hyper-parameters the run recorded (`setup.agent_record`), if any."""
+    try:
+        return json.loads((Path(run_dir) / "config.json").read_text()).get("agent")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return None
 
 
 def eval_summary(
