@@ -147,13 +147,16 @@ def main(argv=None) -> int:
     edges = np.linspace(0, big_k, args.bins + 1).astype(int)
     key = jax.random.PRNGKey(0)
 
-    def binned(st, weight=None):
-        res = []
-        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-            ks = np.unique(np.linspace(lo, hi - 1, args.per_bin).astype(int))
-            r = per_step(st, obs, act, ks, key, weight)
-            res.append({n: float(v.mean()) for n, v in r.items()})
-        return res
+    bins = [
+        np.unique(np.linspace(lo, hi - 1, args.per_bin).astype(int))
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True)
+    ]
+
+    def binned(st, weight=None):  # one compiled step function for all the bins' steps
+        r = per_step(st, obs, act, np.concatenate(bins), key, weight)
+        cuts = np.cumsum([len(b) for b in bins])[:-1]
+        parts = {n: np.split(v, cuts) for n, v in r.items()}
+        return [{n: float(parts[n][i].mean()) for n in r} for i in range(len(bins))]
 
     out = {"run": args.run, "step": args.step, "states": args.states, "algo": state.config.algo}
     out["bins"] = [[int(lo), int(hi)] for lo, hi in zip(edges[:-1], edges[1:], strict=True)]

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
+import re
 import shutil
 
 import jax
@@ -111,7 +113,7 @@ def test_resume_equals_uninterrupted(full_run, dataset, tmp_path):
     assert [(s["to_step"], s["closed"]) for s in info["sessions"]] == [(30, True), (40, True)]
 
 
-def test_extend_finished_run_and_refuse_other_config(full_run, tmp_path):
+def test_extend_finished_run_and_refuse_other_config(full_run, tmp_path, caplog):
     cfg, run_dir = full_run
     copy = tmp_path / "copy"
     shutil.copytree(run_dir, copy)
@@ -125,8 +127,11 @@ def test_extend_finished_run_and_refuse_other_config(full_run, tmp_path):
         train(tiny_config(cfg.dataset_path, tmp_path / "other"))
     # train.steps may grow: the finished run continues from its last checkpoint.
     longer = tiny_config(cfg.dataset_path, copy, train=dict(steps=50))
-    train(longer)
+    with caplog.at_level(logging.INFO, logger="mjx_edp.train.setup"):
+        train(longer)
     assert [r["step"] for r in read_metrics(copy)] == [10, 20, 30, 40, 50]
+    # the IQL locomotion preset's reward normalization reached the training data
+    assert re.search(r"rewards x [0-9.e+-]+ \(return_range\)", caplog.text)
 
 
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):
@@ -167,9 +172,8 @@ def test_resume_refuses_changed_agent_preset(dataset, tmp_path):
     RunRecord.prepare(cfg, tmp_path / "run", agent)
     (tmp_path / "run" / "ckpt").mkdir()  # not empty: a run to resume
     assert rundir.choose(cfg, agent) == (tmp_path / "run", True)
-    changed = dict(agent, iql_beta=1.0)
+    RunRecord.prepare(cfg, tmp_path / "run", dict(agent, iql_beta=1.0))
     with pytest.raises(ConfigError, match=r"other agent settings.*agent.iql_beta: 1.0 -> 3.0"):
-        RunRecord.prepare(cfg, tmp_path / "run", changed)
         rundir.choose(cfg, agent)
     RunRecord.prepare(cfg, tmp_path / "run")  # a run from before the record: config alone
     assert rundir.choose(cfg, agent) == (tmp_path / "run", True)

@@ -251,7 +251,7 @@ def train_summary(
 def _recorded_agent(run_dir: Path) -> dict | None:
     """The agent's resolved hyper-parameters the run recorded (`setup.agent_record`), if any."""
     try:
-        return json.loads((Path(run_dir) / "config.json").read_text()).get("agent")
+        return json.loads((Path(run_dir) / ck.CONFIG_FILE).read_text()).get("agent")
     except (OSError, json.JSONDecodeError, AttributeError):
         return None
 
