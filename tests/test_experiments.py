@@ -728,11 +728,15 @@ def test_antmaze_cell_and_trajectory_plot(tmp_path, monkeypatch):
     assert summ["family"] == "antmaze" and summ["config"]["env"]["name"] == "ant_maze"
     assert summ["config"]["eval"]["deferred"] and summ["cost"]["runs_in_program"] == 4
     assert all(0.0 <= x <= 100.0 for x in summ["rat"]["per_seed"])  # 100 x success rate
-    png = figures.trajectories(Path(s.root) / cells[0].key, tmp_path / "fig", episodes=2)
-    assert png.name == "trajectories_antmaze-umaze.png" and png.stat().st_size > 0
     # the deferred evaluation kept the last checkpoint's paths beside each summary
     records = figures.committed_trajectories(s.metrics)
     assert sorted(records) == ["antmaze-umaze", "antmaze-umaze-diverse"]
+    records["antmaze-umaze"].unlink()
+    png, kept = figures.trajectories(
+        Path(s.root) / cells[0].key, tmp_path / "fig", episodes=2, metrics_root=s.metrics
+    )
+    assert png.name == "trajectories_antmaze-umaze.png" and png.stat().st_size > 0
+    assert kept == records["antmaze-umaze"] and kept.is_file()  # a table cell's run: kept
     with np.load(records["antmaze-umaze"]) as f:
         horizon = summ["config"]["env"]["episode_length"] or 700
         assert f["xy"].shape == (2, -(-horizon // figures.RECORD_STRIDE), 2)
@@ -754,6 +758,66 @@ def test_antmaze_cell_and_trajectory_plot(tmp_path, monkeypatch):
     assert len([p for p in cache.iterdir() if p.name.startswith("jit_evaluate")]) == 1
     sums = report.load_summaries(s.metrics)
     assert figures.learning_curves(sums["antmaze"], "antmaze", tmp_path / "c.png").is_file()
+
+
+def test_loop_evaluated_antmaze_runs_get_a_trajectory_record(tmp_path, monkeypatch):
+    """The training loop's evaluations keep no torso paths (the CPU path evaluates in the loop),
+    so the runner rolls out an ant-maze run's last checkpoint once more for the record; not a
+    locomotion run, nor one whose deferred evaluation already kept one."""
+    from mjx_edp.experiments import figures
+
+    s = settings(tmp_path, steps=30, eval_every=10, episodes=4)
+    cfgs = [
+        runner.train_config(tables.select("antmaze", [d, "edp_iql"])[0], s)
+        for d in ("antmaze-umaze", "antmaze-umaze-diverse")
+    ]
+    cfgs.insert(
+        1, runner.train_config(tables.select("locomotion", ["hopper-medium", "edp_iql"])[0], s)
+    )
+    loaded, calls = [], []
+    monkeypatch.setattr(batch, "load_run", lambda d, which: loaded.append((d, which)) or d)
+
+    def fake_evaluate(runs, episodes, seed, backend, record_xy=False):
+        calls.append((len(runs), episodes, backend, record_xy))
+        shape = (1, s.seeds, episodes)
+        res = {"steps": [30], "xy": np.ones((*shape, 5, 2)), "goal": np.zeros((*shape, 2)),
+               "success": np.ones(shape, bool), "scores": np.ones(shape)}  # fmt: skip
+        return [res for _ in runs], {}
+
+    monkeypatch.setattr(batch, "evaluate_runs", fake_evaluate)
+    out = runner._last_trajectories(cfgs, skip={2})
+    assert list(out) == [0] and str(out[0]["dataset"]) == "antmaze-umaze"
+    assert loaded == [(cfgs[0].run_dir, [30])]
+    assert calls == [(1, figures.RECORD_EPISODES, cfgs[0].eval.backend, True)]
+    assert out[0]["xy"].shape == (figures.RECORD_EPISODES, 3, 2) and int(out[0]["step"]) == 30
+    assert runner._last_trajectories(cfgs[1:2], skip=set()) == {}  # locomotion: no evaluation
+    assert len(calls) == 1
+
+
+def test_summary_of_run_needs_the_same_run(tmp_path, monkeypatch):
+    """`report --trajectories RUN_DIR` keeps a record only beside the summary of that very run:
+    named by its cell key, at its last step, with the scores its checkpoint holds."""
+    from mjx_edp.experiments import figures
+
+    root = tmp_path / "metrics"
+    (root / "antmaze").mkdir(parents=True)
+    run_dir = tmp_path / "runs" / "antmaze-umaze__edp_iql"
+    run_dir.mkdir(parents=True)
+    summ = {"steps": 20, "eval_steps": [10, 20], "eval_per_seed": [[1.0, 2.0], [3.0, 4.0]]}
+    path = root / "antmaze" / "antmaze-umaze__edp_iql.json"
+    path.write_text(json.dumps(summ))
+    history = {"v": ([10, 20], [[1.0, 2.0], [3.0, 4.0]], 20)}
+    monkeypatch.setattr(sm, "eval_history", lambda d: history["v"])
+    assert figures.summary_of_run(root, run_dir) == path
+    history["v"] = ([], [], 20)  # a deferred evaluation: the scores are in the summary only
+    assert figures.summary_of_run(root, run_dir) == path
+    history["v"] = ([10], [[1.0, 2.5]], 20)  # another run of the same cell
+    assert figures.summary_of_run(root, run_dir) is None
+    history["v"] = ([10, 20], [[1.0, 2.0], [3.0, 4.0]], 10)  # not its last checkpoint
+    assert figures.summary_of_run(root, run_dir) is None
+    other = tmp_path / "runs" / "my_run"
+    other.mkdir()
+    assert figures.summary_of_run(root, other) is None  # not a table cell's run directory
 
 
 def test_trajectory_record_round_trip(tmp_path):

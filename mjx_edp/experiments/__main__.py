@@ -25,6 +25,11 @@ default where JAX runs on an accelerator, off on CPU.
 
 `all` runs every table with each evaluation cell right after its training cell, while that
 run's checkpoints are surely on the machine.
+
+`report --trajectories RUN_DIR` rolls out an ant-maze run's last checkpoint and draws its torso
+paths over the maze; a table cell's run (its summary under `--metrics`) also gets its trajectory
+record written beside the summary (`<cell>.trajectory.npz`, as `run` keeps one for every
+ant-maze cell), which later reports draw from.
 """
 
 from __future__ import annotations
@@ -153,7 +158,14 @@ def cmd_report(args) -> int:
     for record in figures.committed_trajectories(args.metrics).values():
         print(f"wrote {figures.plot_trajectory_record(record, fig_dir)}")
     for run_dir in args.trajectories:
-        print(f"wrote {figures.trajectories(run_dir, fig_dir, args.trajectory_episodes)}")
+        png, kept = figures.trajectories(
+            run_dir, fig_dir, args.trajectory_episodes, metrics_root=args.metrics
+        )
+        print(f"wrote {png}")
+        if kept is None:
+            print(f"  {run_dir}: no table cell summary of this run; no trajectory record kept")
+        else:
+            print(f"wrote {kept} (the record the report draws from)")
     made = {}
     for family in ("locomotion", "antmaze"):
         path = figures.learning_curves(

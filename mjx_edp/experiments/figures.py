@@ -147,9 +147,39 @@ def committed_trajectories(metrics_root: str | Path) -> dict[str, Path]:
     return out
 
 
-def trajectories(run_dir: str | Path, out_dir: str | Path, episodes: int = 10) -> Path:
+def summary_of_run(metrics_root: str | Path, run_dir: str | Path) -> Path | None:
+    """The table cell summary under `metrics_root/antmaze` that a run directory produced, or None:
+    the runner names a cell's run directory by its key, and the summary's last step and per-seed
+    scores must agree with the run's checkpoint (a deferred evaluation's scores are in the
+    summary only, so only the steps the checkpoint has are compared)."""
+    import json
+
+    from mjx_edp.experiments import summary as sm
+
+    run_dir = Path(run_dir).resolve()
+    path = Path(metrics_root) / "antmaze" / f"{run_dir.name}.json"
+    if not path.is_file():
+        return None
+    summ = json.loads(path.read_text())
+    steps, history, last = sm.eval_history(run_dir)
+    known = dict(zip(summ.get("eval_steps", []), summ.get("eval_per_seed", []), strict=False))
+    same = last == summ.get("steps") and all(
+        x in known and np.allclose(known[x], row) for x, row in zip(steps, history, strict=True)
+    )
+    return path if same else None
+
+
+def trajectories(
+    run_dir: str | Path,
+    out_dir: str | Path,
+    episodes: int = 10,
+    metrics_root: str | Path | None = None,
+) -> tuple[Path, Path | None]:
     """Roll out seed 0 of a run's last checkpoint (its training sampler) for `episodes`
-    episodes and draw the torso paths over the maze: `trajectories_<dataset>.png`."""
+    episodes and draw the torso paths over the maze: `trajectories_<dataset>.png`. With
+    `metrics_root`, a table cell's run (`summary_of_run`) also gets its trajectory record
+    written beside its summary, so that `report` redraws the picture from committed files.
+    (png, record path or None)."""
     import jax
 
     from mjx_edp.eval import batch
@@ -162,4 +192,9 @@ def trajectories(run_dir: str | Path, out_dir: str | Path, episodes: int = 10) -
     backend = "c" if jax.default_backend() == "cpu" else "mjx"
     res, _ = batch.evaluate_runs([run], episodes, None, backend, record_xy=True)
     record = trajectory_record(res[0], cfg.dataset, cfg.algo.name, cfg.maze, episodes, stride=1)
-    return draw_trajectories(record, out_dir)
+    kept = None
+    summary = None if metrics_root is None else summary_of_run(metrics_root, run_dir)
+    if summary is not None:
+        small = trajectory_record(res[0], cfg.dataset, cfg.algo.name, cfg.maze)
+        kept = write_trajectory(trajectory_path(summary), small)
+    return draw_trajectories(record, out_dir), kept

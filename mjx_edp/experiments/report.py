@@ -627,10 +627,9 @@ def render(
         out += [f"![{Path(p).stem}]({p})" for p in trajectories] + [""]
     else:
         out += [
-            f"{DASH} (none yet: the runner's deferred evaluation of an ant-maze cell keeps its "
-            f"last checkpoint's first {RECORD_EPISODES} episodes of seed 0 beside the "
-            "summary "
-            "(`<cell>.trajectory.npz`), or `python -m mjx_edp.experiments report --trajectories "
+            f"{DASH} (none yet: the runner keeps an ant-maze cell's last checkpoint's first "
+            f"{RECORD_EPISODES} episodes of seed 0 beside its summary "
+            "(`<cell>.trajectory.npz`), and `python -m mjx_edp.experiments report --trajectories "
             "RUN_DIR ...` evaluates a run directory)",
             "",
         ]

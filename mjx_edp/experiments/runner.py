@@ -491,6 +491,8 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
         hook = _budget_hook(group[0], deadline, on_chunk, s.ephemeral)
         train_cells(group, on_chunk=hook)
     deferred = _deferred_evaluation(cfgs)
+    trajectories = {i: d["trajectory"] for i, d in deferred.items() if "trajectory" in d}
+    trajectories |= _last_trajectories(cfgs, skip=set(trajectories))
     sampling = eval_sampling(cfgs[0], build_agent(cfgs[0]))
     record = None if sampling is None else dataclasses.asdict(sampling)
     out = []
@@ -499,7 +501,7 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
             cell, cfg, Path(cfg.run_dir), record, sm.dataset_info(cell.dataset), deferred.get(i)
         )
         path = sm.write_summary(sm.summary_path(s.metrics, cell), summary)
-        traj = deferred.get(i, {}).get("trajectory")
+        traj = trajectories.get(i)
         if traj is not None:  # after the summary: never over another command's record
             figures.write_trajectory(figures.trajectory_path(path), traj)
         out.append(path)
@@ -552,6 +554,25 @@ def _deferred_evaluation(cfgs: list[RunConfig]) -> dict[int, dict]:
                 res, cfg.dataset, cfg.algo.name, cfg.maze
             )
     return out
+
+
+def _last_trajectories(cfgs: list[RunConfig], skip: set[int]) -> dict[int, dict]:
+    """{index in cfgs: trajectory record} for the ant-maze runs not in `skip`: their last
+    checkpoint rolled out again for `figures.RECORD_EPISODES` episodes with the torso paths
+    kept. The training loop's own evaluations keep no paths, so a run evaluated in the loop
+    (the CPU path) needs this short extra rollout (about a minute on CPU; not in the summary's
+    cost, and the scores come from the loop's evaluations alone)."""
+    todo = [i for i, cfg in enumerate(cfgs) if i not in skip and cfg.env.name == "ant_maze"]
+    if not todo:
+        return {}
+    runs = [batch.load_run(cfgs[i].run_dir, [cfgs[i].train.steps]) for i in todo]
+    results, _ = batch.evaluate_runs(
+        runs, figures.RECORD_EPISODES, None, cfgs[todo[0]].eval.backend, record_xy=True
+    )
+    return {
+        i: figures.trajectory_record(res, cfgs[i].dataset, cfgs[i].algo.name, cfgs[i].maze)
+        for i, res in zip(todo, results, strict=True)
+    }
 
 
 def _evaluate_cells(cells: tuple[Cell, ...], s: Settings) -> list[Path]:
