@@ -11,7 +11,8 @@ reward radius of
 - `relabel_goal`: the centre (what `docs/datasets.md`'s success column counts), and
 - `eval_goals`: `--draws` goals per episode from the evaluation's distribution,
 each within the evaluation's episode length (700 steps on umaze, 1000 otherwise) and within the
-whole episode.
+whole episode; and `flipped`, the share whose torso turned upside down (z axis pointing down:
+the ant cannot right itself), before either end.
 """
 
 from __future__ import annotations
@@ -47,16 +48,19 @@ def data_success(dataset: str, draws: int, seed: int = 0) -> dict:
     horizon = cfg.episode_length or (700 if maze == "umaze" else 1000)
     centre = mazes.cell_to_xy(mazes.get_maze(maze).goal_cell)
     next_xy = np.asarray(data.next_observations[:, :2], np.float64)
+    q = np.asarray(data.next_observations[:, 3:7], np.float64)
+    down = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2) < 0.0
     ends = np.flatnonzero(data.timeouts)
     starts = np.r_[0, ends[:-1] + 1]
     rng = np.random.default_rng(seed)
-    relabel, evals = [], []
+    relabel, evals, flips = [], [], []
     for s, e in zip(starts, ends, strict=True):
         xy = next_xy[s : e + 1]
+        flips.append(int(down[s : e + 1].argmax()) if down[s : e + 1].any() else -1)
         relabel.append(_hits(xy, centre[None], cfg.reward_radius)[0])
         goals = centre + rng.uniform(0.0, cfg.goal_noise, (draws, 2))
         evals.append(_hits(xy, goals, cfg.reward_radius))
-    relabel, evals = np.asarray(relabel), np.stack(evals)
+    relabel, evals, flips = np.asarray(relabel), np.stack(evals), np.asarray(flips)
 
     def share(first: np.ndarray) -> dict:
         hit = first >= 0
@@ -76,6 +80,7 @@ def data_success(dataset: str, draws: int, seed: int = 0) -> dict:
         "draws": draws,
         "relabel_goal": {"xy": centre.tolist(), **share(relabel)},
         "eval_goals": share(evals),
+        "flipped": share(flips),
     }
 
 

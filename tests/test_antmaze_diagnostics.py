@@ -39,7 +39,8 @@ def test_upside_down_from_the_quaternion():
 def test_data_success_against_relabel_and_evaluation_goals(tmp_path):
     """Episode 1 sweeps the whole patch the evaluation draws goals from (the goal cell's centre
     + [0, 1.5]^2), episode 2 never leaves the start: 50% either way. Episode 3 stops at the
-    centre: a relabel success, but only some evaluation goals lie within 0.5 of it."""
+    centre: a relabel success, but only some evaluation goals lie within 0.5 of it; it ends
+    upside down."""
     ds = _script("antmaze_data_success")
     centre = np.array([0.0, 8.0])
     grid = np.stack(np.meshgrid(np.arange(0, 1.75, 0.25), np.arange(0, 1.75, 0.25)), -1)
@@ -51,6 +52,7 @@ def test_data_success_against_relabel_and_evaluation_goals(tmp_path):
     obs[:, 3] = 1.0
     nobs = obs.copy()
     nobs[:, :2] = xy
+    nobs[-1, 3:5] = [0.0, 1.0]  # episode 3 ends on its back
     obs[:, :2] = np.roll(xy, 1, 0)
     timeouts = np.zeros(n, bool)
     timeouts[np.cumsum([len(p) for p in paths]) - 1] = True
@@ -70,3 +72,13 @@ def test_data_success_against_relabel_and_evaluation_goals(tmp_path):
     share = out["eval_goals"]["within_episode"]
     # episode 1 always, episode 2 never, episode 3 with P(|U(0,1.5)^2| <= 0.5) = pi/36 ~ 8.7%
     assert 33.3 + 100 / 3 * 0.04 < share < 33.3 + 100 / 3 * 0.14
+    assert out["flipped"] == {"within_700": 33.3, "within_episode": 33.3}
+
+
+def test_failure_classes_take_the_first_that_applies():
+    fl = _script("antmaze_failures")
+    success = np.array([True, True, False, False, False])
+    flip_t = np.array([-1, 30, 12, -1, -1])
+    end_xy = np.array([[0.2, 8.1], [0.0, 8.0], [4.0, 1.0], [0.6, 8.7], [6.5, 1.5]])
+    kinds = fl.classify(success, end_xy, flip_t, np.array([0.0, 8.0]))
+    assert kinds.tolist() == ["success", "success", "flipped", "near_relabel_goal", "stuck"]
