@@ -313,6 +313,23 @@ def test_antmaze_recipe_end_to_end(tmp_path, monkeypatch):
     assert ends.sum() == 2
     starts = data["observations"][[0, 1000], :2]
     assert np.linalg.norm(starts[0] - starts[1]) > 0.05  # multi-start (random free cell)
+    # The evaluation env (MuJoCo C) re-simulates recorded rows: the policies are evaluated in
+    # the world the data came from (x, y to 1e-2: the solver's warm start is not recorded).
+    from mjx_edp.envs import make
+
+    env = make("ant_maze", maze="umaze", backend="c")
+    rows = np.arange(0, 2000, 37)
+
+    @jax.jit
+    def resim(qpos, qvel, action):
+        s = jax.vmap(lambda q, v: env.reset_to(q, v))(qpos, qvel)
+        return s.obs, jax.vmap(env.step)(s, action).obs
+
+    obs, nobs = jax.device_get(
+        resim(data["infos/qpos"][rows], data["infos/qvel"][rows], data["actions"][rows])
+    )
+    np.testing.assert_allclose(obs, data["observations"][rows], atol=1e-5)
+    np.testing.assert_allclose(nobs[:, :2], data["next_observations"][rows, :2], atol=1e-2)
 
 
 # --------------------------------------------------------------------------- training (slow)
