@@ -25,7 +25,7 @@ import numpy as np
 
 from mjx_edp.data import registry
 from mjx_edp.envs import mazes
-from mjx_edp.envs.ant_maze import AntMazeConfig
+from mjx_edp.envs.ant_maze import AntMazeConfig, upside_down
 
 
 def _hits(xy: np.ndarray, goals: np.ndarray, radius: float) -> np.ndarray:
@@ -39,17 +39,14 @@ def data_success(dataset: str, draws: int, seed: int = 0) -> dict:
     data = loaded.data
     if loaded.env != "ant_maze":
         raise SystemExit(f"error: {dataset} is a {loaded.env} dataset, not an ant-maze one")
-    # generated datasets name their maze; D4RL's files by their name (antmaze-<maze>-...)
-    maze = data.metadata.get("maze") or (loaded.spec.name if loaded.spec else "").split("-")[1:2]
-    maze = maze[0] if isinstance(maze, list) and maze else maze
+    maze = loaded.maze
     if maze not in mazes.MAZE_NAMES:
         raise SystemExit(f"error: {dataset}: cannot tell its maze (metadata/maze: {maze!r})")
     cfg = AntMazeConfig(maze=maze)
     horizon = cfg.episode_length or (700 if maze == "umaze" else 1000)
     centre = mazes.cell_to_xy(mazes.get_maze(maze).goal_cell)
     next_xy = np.asarray(data.next_observations[:, :2], np.float64)
-    q = np.asarray(data.next_observations[:, 3:7], np.float64)
-    down = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2) < 0.0
+    down = upside_down(data.next_observations)
     ends = np.flatnonzero(data.timeouts)
     starts = np.r_[0, ends[:-1] + 1]
     rng = np.random.default_rng(seed)

@@ -1,7 +1,7 @@
 """Why an ant-maze policy's evaluation episodes fail: each episode classified by how it ended.
 
     python scripts/antmaze_failures.py runs/antmaze-umaze__edp_iql [--step 100000] \
-        [--seed-index 0] [--episodes 60] [--key 1] [--sampling.num_candidates=1 ...] [--out f.json]
+        [--seed-index 0] [--episodes 60] [--key 1] [--out f.json]
 
 Rolls out `--episodes` evaluation episodes (the run's env and evaluation sampler, MuJoCo C
 physics) of one seed's checkpoint, keeping the torso's orientation that the table's evaluation
@@ -11,8 +11,7 @@ does not, and sorts every episode into the first of
 - `near_relabel_goal`: ended within 1 m of the goal cell's centre, the point the dataset's rewards
   were relabelled against (`scripts/antmaze_data_success.py`), but not at its own noisy goal;
 - `stuck`: any other time-out; their final positions are listed (walls' corners, corridors).
-Also the flips' positions and times. `KEY=VALUE` arguments change the sampler
-(`sampling.num_candidates=1`: no energy-based selection).
+Also the flips' positions and times.
 """
 
 from __future__ import annotations
@@ -27,13 +26,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_edp.envs import mazes
+from mjx_edp.envs.ant_maze import upside_down
 from mjx_edp.eval import batch
 from mjx_edp.train.setup import build_agent, build_env, eval_sampling
 
 NEAR = 1.0  # metres from the relabel goal that count as "got there"
 
 
-def rollout(run_dir: str, step: int | None, seed_index: int, episodes: int, key: int, changes):
+def rollout(run_dir: str, step: int | None, seed_index: int, episodes: int, key: int):
     run = batch.load_run(run_dir, "last" if step is None else [step])
     cfg = run.config
     if cfg.env.name != "ant_maze":
@@ -41,8 +41,6 @@ def rollout(run_dir: str, step: int | None, seed_index: int, episodes: int, key:
     agent = build_agent(cfg)
     env = build_env(cfg, backend="c")
     sampling = eval_sampling(cfg, agent)
-    if changes:
-        sampling = dataclasses.replace(sampling, **changes)
     state = jax.tree.map(lambda x: x[0, seed_index], run.states)
     reset, step_fn = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
     act = jax.jit(lambda s, o, k: agent.act(s, o, k, sampling))
@@ -68,11 +66,6 @@ def rollout(run_dir: str, step: int | None, seed_index: int, episodes: int, key:
     return run, sampling, goals, success, end_obs, flip_t, flip_xy
 
 
-def upside_down(obs: np.ndarray) -> np.ndarray:
-    """The torso's z axis points down: from the quaternion (w, x, y, z) at obs[3:7]."""
-    return 1.0 - 2.0 * (obs[:, 4] ** 2 + obs[:, 5] ** 2) < 0.0
-
-
 def classify(success, end_xy, flip_t, relabel_goal) -> np.ndarray:
     """Per episode: success, flipped, near_relabel_goal or stuck (the first that applies)."""
     near = np.linalg.norm(end_xy - relabel_goal, axis=-1) <= NEAR
@@ -91,16 +84,9 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=60)
     ap.add_argument("--key", type=int, default=1, help="PRNG key of the episodes and sampler")
     ap.add_argument("--out", default=None, help="write the JSON here instead of to stdout")
-    ap.add_argument("changes", nargs="*", metavar="sampling.KEY=VALUE")
     args = ap.parse_args()
-    changes = {}
-    for c in args.changes:
-        name, _, value = c.partition("=")
-        if not name.startswith("sampling.") or not value:
-            raise SystemExit(f"error: {c!r}: expected sampling.KEY=VALUE")
-        changes[name.removeprefix("sampling.")] = json.loads(value)
     run, sampling, goals, success, end_obs, flip_t, flip_xy = rollout(
-        args.run_dir, args.step, args.seed_index, args.episodes, args.key, changes
+        args.run_dir, args.step, args.seed_index, args.episodes, args.key
     )
     relabel_goal = mazes.cell_to_xy(mazes.get_maze(run.config.maze).goal_cell)
     kinds = classify(success, end_obs[:, :2], flip_t, relabel_goal)

@@ -29,6 +29,7 @@ import numpy as np
 from mjx_edp.agents import edp
 from mjx_edp.agents.updates import transform_reward
 from mjx_edp.data import registry
+from mjx_edp.envs.ant_maze import upside_down
 from mjx_edp.eval import batch
 
 
@@ -43,12 +44,6 @@ def returns_to_go(rewards: np.ndarray, ends: np.ndarray, discount: float) -> np.
         acc = rewards[i] + discount * acc
         out[i] = acc
     return out
-
-
-def upside_down(obs: np.ndarray) -> np.ndarray:
-    """The torso's z axis points down: from the quaternion (w, x, y, z) at obs[3:7]."""
-    qx, qy = obs[:, 4], obs[:, 5]
-    return 1.0 - 2.0 * (qx**2 + qy**2) < 0.0
 
 
 def value_map(run_dir: str, step: int | None, seed_index: int, rows: int, size: float) -> dict:

@@ -28,12 +28,13 @@ def test_returns_to_go_stop_at_terminals_and_timeouts():
 
 
 def test_upside_down_from_the_quaternion():
-    vm = _script("antmaze_value_map")
+    from mjx_edp.envs.ant_maze import upside_down
+
     obs = np.zeros((3, 29))
     obs[0, 3] = 1.0  # identity: upright
     obs[1, 4] = 1.0  # half a turn about x: on its back
     obs[2, 3:7] = [np.cos(np.pi / 8), np.sin(np.pi / 8), 0.0, 0.0]  # tilted 45 degrees
-    assert vm.upside_down(obs).tolist() == [False, True, False]
+    assert upside_down(obs).tolist() == [False, True, False]
 
 
 def test_data_success_against_relabel_and_evaluation_goals(tmp_path):

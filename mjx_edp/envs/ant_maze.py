@@ -65,6 +65,13 @@ class AntMazeConfig:
 _GEAR = 30.0
 
 
+def upside_down(obs: np.ndarray) -> np.ndarray:
+    """Rows of (…, 29) observations whose torso's z axis points down (the ant lies on its back
+    and cannot right itself): from the torso quaternion (w, x, y, z) at obs[3:7]."""
+    obs = np.asarray(obs)
+    return 1.0 - 2.0 * (obs[..., 4] ** 2 + obs[..., 5] ** 2) < 0.0
+
+
 def build_model(config: AntMazeConfig) -> mujoco.MjModel:
     maze = mazes.get_maze(config.maze)
     spec = assets.load_spec("ant.xml")
