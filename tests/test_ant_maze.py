@@ -152,6 +152,19 @@ def test_resets_and_goals_follow_spec():
     assert cells == {tuple(c) for c in maze.play_goal_cells}
 
 
+def test_upside_down_metric():
+    """The env's `upside_down` metric (the evaluator counts episodes that ever show it): off for
+    an ant standing after reset, on for one dropped on its back."""
+    env, push = _env_and_pusher("large", backend="c")  # the C wall test's compiled program
+    s0 = env.reset(jax.random.PRNGKey(0))
+    assert float(push(s0, jnp.zeros(3), 5).metrics["upside_down"]) == 0.0
+    qpos = np.asarray(s0.data.qpos).copy()
+    qpos[3:7] = [0.0, 1.0, 0.0, 0.0]  # half a turn about x
+    flipped = env.reset_to(qpos, np.zeros_like(np.asarray(s0.data.qvel)))
+    assert float(flipped.metrics["upside_down"]) == 1.0
+    assert float(push(flipped, jnp.zeros(3), 5).metrics["upside_down"]) == 1.0
+
+
 def test_reward_radius_and_episode_limits():
     assert envs.make("ant_maze", maze="umaze").episode_length == 700
     assert envs.make("ant_maze", maze="medium").episode_length == 1000

@@ -76,6 +76,38 @@ def test_evaluator_masks_finished_episodes_and_guards_nan():
     np.testing.assert_array_equal(out["xy"][ids == 3, -1, 0], 1)  # frozen before the NaN step
 
 
+class FlippingEnv(CountingEnv):
+    """CountingEnv with the ant-maze `upside_down` metric: on at step 1 for episode id 2, and
+    for every episode one step after it ended (the evaluator must not count that)."""
+
+    def reset(self, key):
+        s = super().reset(key)
+        return s.replace(metrics={"upside_down": jnp.zeros(())})
+
+    def step(self, s, a):
+        ns = super().step(s, a)
+        t, i = s.obs[0] + 1, s.obs[1]
+        down = ((i == 2) & (t == 1)) | (t == i + 3)
+        return ns.replace(metrics={"upside_down": down.astype(jnp.float32)})
+
+
+def test_evaluator_counts_flipped_episodes_while_alive():
+    from mjx_edp.eval import metrics as em
+
+    act = lambda state, obs, key, sampling: jnp.zeros((obs.shape[0], 1))  # noqa: E731
+    evaluate = jax.jit(jax.vmap(make_evaluator(FlippingEnv(), act, None, episodes=32)))
+    out = jax.device_get(evaluate({}, jax.random.split(jax.random.PRNGKey(1), 2)))
+    ids = out["goal"][..., 0].astype(int)
+    assert (ids == 2).any()
+    np.testing.assert_array_equal(out["flipped"], ids == 2)
+    s = em.summarize("hopper", out)
+    assert s["flipped_rate"] == pytest.approx(np.mean(ids == 2))
+    np.testing.assert_allclose(s["flipped_per_seed"], (ids == 2).mean(-1))
+    assert "flipped" not in jax.device_get(
+        jax.jit(make_evaluator(CountingEnv(), act, None, episodes=4))({}, jax.random.PRNGKey(0))
+    )
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("eval")
@@ -200,4 +232,11 @@ def test_ant_maze_trajectory_plot(tmp_path):
     assert eval_cli.main([f"run={run}", f"out={out}"]) == 0
     assert (out / "trajectories_ant.png").stat().st_size > 0
     report = json.loads((out / "results.json").read_text())
-    assert report["runs"][0]["checkpoints"][0]["episodes"] == 3
+    row = report["runs"][0]["checkpoints"][0]
+    assert row["episodes"] == 3 and 0.0 <= row["flipped"] <= 1.0
+    assert "flipped %" in (out / "table.md").read_text()
+    # the training loop's evaluation counted flips too: in metrics.jsonl and the checkpoint
+    from mjx_edp.experiments import summary as sm
+
+    (last,) = [r for r in read_metrics(run) if "eval/flipped_rate" in r]
+    assert sm.flipped_history(run) == {10: [last["eval/flipped_rate"]]}

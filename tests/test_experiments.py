@@ -728,6 +728,8 @@ def test_antmaze_cell_and_trajectory_plot(tmp_path, monkeypatch):
     assert summ["family"] == "antmaze" and summ["config"]["env"]["name"] == "ant_maze"
     assert summ["config"]["eval"]["deferred"] and summ["cost"]["runs_in_program"] == 4
     assert all(0.0 <= x <= 100.0 for x in summ["rat"]["per_seed"])  # 100 x success rate
+    assert summ["eval_flipped"]["steps"] == [20]  # the deferred evaluation counted flips
+    assert all(0.0 <= x <= 1.0 for x in summ["eval_flipped"]["per_seed"][0])
     # the deferred evaluation kept the last checkpoint's paths beside each summary
     records = figures.committed_trajectories(s.metrics)
     assert sorted(records) == ["antmaze-umaze", "antmaze-umaze-diverse"]
@@ -794,6 +796,50 @@ def test_loop_evaluated_antmaze_runs_get_a_trajectory_record(tmp_path, monkeypat
     assert len(calls) == 1
 
 
+def test_deferred_evaluation_merges_flip_rates(tmp_path, monkeypatch):
+    """An ant-maze run's deferred evaluation adds its checkpoints' per-seed flip rates to those
+    its checkpoint already holds (a run evaluated in part by the loop), keyed by step."""
+    s = settings(tmp_path, steps=30, eval_every=10, episodes=4)
+    cfg = runner.train_config(tables.select("antmaze", ["antmaze-umaze", "edp_iql"])[0], s)
+    monkeypatch.setattr(sm, "eval_history", lambda d: ([10], [[5.0] * s.seeds], 10))
+    monkeypatch.setattr(sm, "flipped_history", lambda d: {10: [0.5] * s.seeds})
+    monkeypatch.setattr(batch, "load_run", lambda d, which: d)
+    flipped = np.zeros((2, s.seeds, 4), bool)
+    flipped[1, 0, :3] = True  # step 30, seed 0: 3 of 4 episodes
+
+    def fake_evaluate(runs, episodes, seed, backend, record_xy=False):
+        shape = (2, s.seeds, 4)
+        res = {"steps": [20, 30], "xy": np.ones((*shape, 5, 2)), "goal": np.zeros((*shape, 2)),
+               "success": np.ones(shape, bool), "scores": np.ones(shape), "flipped": flipped}  # fmt: skip
+        return [res], {}
+
+    monkeypatch.setattr(batch, "evaluate_runs", fake_evaluate)
+    (out,) = runner._deferred_evaluation([cfg]).values()
+    assert out["steps"] == [10, 20, 30]
+    assert out["flipped"] == {
+        10: [0.5] * s.seeds,
+        20: [0.0] * s.seeds,
+        30: [0.75] + [0.0] * (s.seeds - 1),
+    }
+    assert sm.flipped_field(out["flipped"])["steps"] == [10, 20, 30]
+    assert sm.flipped_field({}) is None
+
+
+def test_antmaze_failure_section():
+    base = {"eval_steps": [10, 20], "eval_per_seed": [[0.0, 10.0], [20.0, 40.0]]}
+    sums = {
+        "antmaze": {
+            "antmaze-umaze__edp_iql": base
+            | {"eval_flipped": {"steps": [10, 20], "per_seed": [[0.1, 0.1], [0.3, 0.5]]}},
+            "antmaze-umaze__diffusion_bc": base,  # written before flips were counted
+        }
+    }
+    text = "\n".join(report.antmaze_failure_section(sums))
+    assert "| antmaze-umaze | EDP-IQL | 20 | 30.0 | 40.0 |" in text
+    assert f"| antmaze-umaze | diffusion BC | 20 | 30.0 | {report.DASH} |" in text
+    assert f"| {report.DASH} |" in "\n".join(report.antmaze_failure_section({}))
+
+
 def test_summary_of_run_needs_the_same_run(tmp_path, monkeypatch):
     """`report --trajectories RUN_DIR` keeps a record only beside the summary of that very run:
     named by its cell key, at its last step, with the scores its checkpoint holds."""
@@ -834,7 +880,13 @@ def test_trajectory_record_round_trip(tmp_path):
         "success": rng.uniform(size=(ckpts, seeds, episodes)) > 0.5,
     }
     rec = figures.trajectory_record(res, "antmaze-umaze", "edp_td3", "umaze")
+    assert "flipped" not in rec  # an evaluation from before flips were counted
+    res["flipped"] = rng.uniform(size=(ckpts, seeds, episodes)) > 0.5
     n = figures.RECORD_EPISODES
+    assert (
+        figures.trajectory_record(res, "antmaze-umaze", "edp_td3", "umaze")["flipped"].tolist()
+        == res["flipped"][-1, 0, :n].tolist()
+    )
     assert rec["xy"].shape == (n, -(-horizon // figures.RECORD_STRIDE), 2)
     np.testing.assert_allclose(rec["xy"], res["xy"][-1, 0, :n, :: figures.RECORD_STRIDE], atol=1e-2)
     assert int(rec["step"]) == 30 and rec["success"].tolist() == res["success"][-1, 0, :n].tolist()

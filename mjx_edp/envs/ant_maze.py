@@ -65,10 +65,12 @@ class AntMazeConfig:
 _GEAR = 30.0
 
 
-def upside_down(obs: np.ndarray) -> np.ndarray:
+def upside_down(obs):
     """Rows of (…, 29) observations whose torso's z axis points down (the ant lies on its back
-    and cannot right itself): from the torso quaternion (w, x, y, z) at obs[3:7]."""
-    obs = np.asarray(obs)
+    and cannot right itself): from the torso quaternion (w, x, y, z) at obs[3:7]. NumPy in,
+    NumPy out; a JAX array in (the env's own metric), a JAX array out."""
+    if not isinstance(obs, jax.Array):
+        obs = np.asarray(obs)
     return 1.0 - 2.0 * (obs[..., 4] ** 2 + obs[..., 5] ** 2) < 0.0
 
 
@@ -151,11 +153,13 @@ class AntMaze(MjxEnv):
         return centre + jax.random.uniform(k_noise, (2,), maxval=self.config.start_noise)
 
     def _state(self, data, goal, rng) -> State:
+        obs = self._get_obs(data)
         metrics = {
             "distance_to_goal": jnp.linalg.norm(data.qpos[:2] - goal),
             "success": jnp.zeros(()),
+            "upside_down": upside_down(obs).astype(jnp.float32),
         }
-        return self.first_state(data, self._get_obs(data), metrics, {"rng": rng, "goal": goal})
+        return self.first_state(data, obs, metrics, {"rng": rng, "goal": goal})
 
     def reset(self, rng: jax.Array) -> State:
         rng, k_goal, k_start, k_q, k_v = jax.random.split(rng, 5)
@@ -185,10 +189,11 @@ class AntMaze(MjxEnv):
     def step(self, state: State, action: jax.Array) -> State:
         data = self.pipeline_step(state.data, action)
         reward, done, dist = self.reward_and_done(data.qpos[:2], state.info["goal"])
-        return state.replace(
-            data=data,
-            obs=self._get_obs(data),
-            reward=reward,
-            done=done,
-            metrics={"distance_to_goal": dist, "success": reward},
-        )
+        obs = self._get_obs(data)
+        # upside_down: the failure the evaluator counts (docs/notes/antmaze_umaze_diagnosis.md).
+        metrics = {
+            "distance_to_goal": dist,
+            "success": reward,
+            "upside_down": upside_down(obs).astype(jnp.float32),
+        }
+        return state.replace(data=data, obs=obs, reward=reward, done=done, metrics=metrics)

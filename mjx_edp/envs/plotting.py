@@ -14,8 +14,11 @@ def plot_trajectories(
     path: str,
     title: str = "",
     success: np.ndarray | None = None,
+    flipped: np.ndarray | None = None,
 ) -> str:
-    """xy: (episodes, T, 2) torso positions; goals: (episodes, 2). Writes a PNG to `path`."""
+    """xy: (episodes, T, 2) torso positions; goals: (episodes, 2). Writes a PNG to `path`.
+    Failed episodes (`success` False) are dotted; those whose ant flipped onto its back
+    (`flipped`) end in a triangle instead of a dot."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -31,7 +34,12 @@ def plot_trajectories(
     for i, traj in enumerate(xy):
         style = "-" if success is None or success[i] else ":"
         ax.plot(traj[:, 0], traj[:, 1], style, color=colors[i], lw=0.8, alpha=0.8)
-        ax.plot(traj[-1, 0], traj[-1, 1], "o", color=colors[i], ms=2)
+        down = flipped is not None and bool(flipped[i])
+        ax.plot(
+            traj[-1, 0], traj[-1, 1], "v" if down else "o", color=colors[i], ms=5 if down else 2
+        )
+    if flipped is not None and np.any(flipped):
+        ax.plot([], [], "v", color="0.3", ms=5, ls="none", label="flipped (on its back)")
     start = mazes.cell_to_xy(maze.reset_cell)
     ax.plot(*start, "s", color="tab:blue", ms=8, label="start (R)")
     goal = mazes.cell_to_xy(maze.goal_cell)

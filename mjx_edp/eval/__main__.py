@@ -139,14 +139,16 @@ def _label(run) -> str:
 
 def table(runs, summaries) -> str:
     lines = [
-        "| run | step | normalized score (mean ± std over episodes) | std over seeds | episodes | blown up |",
-        "|---|---|---|---|---|---|",
+        "| run | step | normalized score (mean ± std over episodes) | std over seeds | episodes | "
+        "blown up | flipped % |",
+        "|---|---|---|---|---|---|---|",
     ]
     for run, s in zip(runs, summaries, strict=True):
         for row in s["checkpoints"]:
+            flipped = f"{100 * row['flipped']:.1f}" if "flipped" in row else "—"
             lines.append(
                 f"| {_label(run)} | {row['step']} | {row['mean']:.1f} ± {row['std']:.1f} | "
-                f"{row['seed_std']:.1f} | {row['episodes']} | {row['blown_up']} |"
+                f"{row['seed_std']:.1f} | {row['episodes']} | {row['blown_up']} | {flipped} |"
             )
     lines += ["", "| run | dataset | algo | seeds | OMS | RAT |", "|---|---|---|---|---|---|"]
     for run, s in zip(runs, summaries, strict=True):
@@ -276,6 +278,7 @@ def _main(args: EvalArgs) -> int:
                 str(out / f"trajectories_{_label(r)}.png"),
                 title=f"{_label(r)} step {r.steps[-1]}",
                 success=res["success"][-1, 0] if "success" in res else None,
+                flipped=res["flipped"][-1, 0] if "flipped" in res else None,
             )
     plot_curves(out / "curves.png", runs, results)
     (out / "table.md").write_text(text)

@@ -208,6 +208,9 @@ def summarize_run(res: dict) -> dict:
         }
         for i, s in enumerate(res["steps"])
     ]
+    if "flipped" in res:  # ant-maze: the share of episodes that flipped the ant
+        for i, row in enumerate(rows):
+            row["flipped"] = float(np.mean(res["flipped"][i]))
     o, r = em.oms(per_seed), em.rat(per_seed)
     return {
         "checkpoints": rows,

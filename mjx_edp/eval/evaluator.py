@@ -16,6 +16,10 @@ candidates: ~27% faster per step than 500 at once, measured); on accelerators le
 NaN guard: a step whose observation or reward is not finite (a simulator blow-up) ends that
 episode; its reward is dropped and it is counted in `blown_up`.
 
+Ant-maze: `flipped` marks the episodes in which the ant ever lay upside down (the env's
+`upside_down` metric; it cannot right itself), the failure docs/notes/antmaze_umaze_diagnosis.md
+found most often; `success` those that reached the goal.
+
 Several devices: given a `mesh` (`parallel.make_mesh(policies, episodes)`), `over_policies`
 vmaps and jits the evaluator with the policy axis split over the mesh's `seeds` axis, and the
 episodes are split over its `episodes` axis: env resets and steps run per device under
@@ -108,14 +112,16 @@ def make_evaluator(
         zeros = jnp.zeros((episodes,), jnp.float32)
         xy0 = jnp.zeros((horizon, episodes, 2), jnp.float32) if record_xy else None
         alive0 = jnp.ones((episodes,), bool)
-        carry0 = (jnp.zeros((), jnp.int32), state, zeros, alive0, zeros, ~alive0, xy0)
+        flips = "upside_down" in state.metrics
+        flip0 = state.metrics["upside_down"] > 0 if flips else None
+        carry0 = (jnp.zeros((), jnp.int32), state, zeros, alive0, zeros, ~alive0, xy0, flip0)
 
         def cond(carry):
             t, alive = carry[0], carry[3]
             return (t < horizon) & jnp.any(alive)
 
         def body(carry):
-            t, s, ret, alive, length, blown, xy = carry
+            t, s, ret, alive, length, blown, xy, flip = carry
             obs = jnp.where(alive[:, None], s.obs, 0.0)
             a = policy(agent_state, obs, jax.random.fold_in(k_act, t))
             a = jnp.where(alive[:, None], jnp.clip(a, -1.0, 1.0), 0.0)
@@ -125,18 +131,22 @@ def make_evaluator(
             length = length + alive
             blown = blown | (alive & ~finite)
             ended = (ns.done > 0) | (ns.truncation > 0) | ~finite
+            if flips:
+                flip = flip | (alive & finite & (ns.metrics["upside_down"] > 0))
             s = _select(alive & finite, ns, s)
             if record_xy:
                 xy = xy.at[t].set(s.data.qpos[:, :2].astype(jnp.float32))
-            return (t + 1, s, ret, alive & ~ended, length, blown, xy)
+            return (t + 1, s, ret, alive & ~ended, length, blown, xy, flip)
 
         # A while loop, not a fixed-length scan: it stops once every episode has ended, so
         # falling hoppers and ant-maze goal hits do not pay for the rest of the horizon.
-        t, s, ret, alive, length, blown, xy = jax.lax.while_loop(cond, body, carry0)
+        t, s, ret, alive, length, blown, xy, flip = jax.lax.while_loop(cond, body, carry0)
         result = {"returns": ret, "lengths": length, "blown_up": blown}
         if "goal" in state.info:
             result["goal"] = state.info["goal"]
             result["success"] = ret > 0
+        if flips:
+            result["flipped"] = flip
         if record_xy:
             # Steps after the loop stopped repeat the final position (episodes are frozen).
             last = s.data.qpos[:, :2].astype(jnp.float32)

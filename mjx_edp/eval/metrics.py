@@ -42,4 +42,7 @@ def summarize(env: str, result: dict) -> dict[str, float | np.ndarray]:
     }
     if "success" in result:
         out["success_rate"] = float(np.mean(result["success"]))
+    if "flipped" in result:
+        out["flipped_rate"] = float(np.mean(result["flipped"]))
+        out["flipped_per_seed"] = np.asarray(result["flipped"], np.float64).mean(-1)
     return out

@@ -86,6 +86,11 @@ def trajectory_record(
         "xy": np.asarray(res["xy"][last, 0, :episodes, ::stride], np.float16),
         "goal": np.asarray(res["goal"][last, 0, :episodes], np.float32),
         "success": np.asarray(res["success"][last, 0, :episodes], bool),
+        **(
+            {"flipped": np.asarray(res["flipped"][last, 0, :episodes], bool)}
+            if "flipped" in res
+            else {}
+        ),
         "step": np.asarray(res["steps"][last], np.int64),
         "dataset": np.asarray(dataset),
         "algo": np.asarray(algo),
@@ -129,6 +134,7 @@ def draw_trajectories(r: dict[str, np.ndarray], out_dir: str | Path) -> Path:
         str(out),
         title=f"{dataset} {ALGO_LABELS.get(algo, algo)} step {int(r['step'])} (seed 0)",
         success=r["success"],
+        flipped=r["flipped"] if "flipped" in r else None,  # records from before flips counted
     )
     return out
 

@@ -277,6 +277,38 @@ def table5_section(
     return lines
 
 
+def antmaze_failure_section(sums: Summaries) -> list[str]:
+    """The measured ant-maze cells' last evaluation: success and the share of episodes in which
+    the ant ever lay upside down (it cannot right itself; the evaluator's `flipped`)."""
+    lines = [
+        "The last evaluation of each measured cell (all seeds' episodes): how often the ant "
+        "reached its goal, and how often it flipped onto its back, from which it cannot recover "
+        "(docs/notes/antmaze_umaze_diagnosis.md found this the commonest failure).",
+        "",
+        "| dataset | algorithm | step | success % | flipped % |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for d in ANTMAZE_DATASETS:
+        for a in ANTMAZE_ALGOS:
+            s = _get(sums, "antmaze", d, a)
+            if s is None or not s.get("eval_steps"):
+                continue
+            step = s["eval_steps"][-1]
+            success = float(np.mean(s["eval_per_seed"][-1]))
+            f = s.get("eval_flipped") or {"steps": [], "per_seed": []}
+            last = dict(zip(f["steps"], f["per_seed"], strict=True)).get(step)
+            flipped = _num(None if last is None else 100 * float(np.mean(last)))
+            lines.append(f"| {d} | {ALGO_LABELS[a]} | {step:,} | {success:.1f} | {flipped} |")
+    if len(lines) == 4:
+        lines.append(f"| {DASH} | | | | |")
+    lines += [
+        "",
+        f"A {DASH} in *flipped*: a summary written before the evaluator counted flips "
+        "(`scripts/antmaze_failures.py RUN` measures it from the run's checkpoints).",
+    ]
+    return lines
+
+
 def table6_section(sums: Summaries, other: set[tuple[str, str]] = frozenset()) -> list[str]:
     # (table, algo, the training cell whose checkpoints it evaluates)
     cols = (
@@ -589,6 +621,10 @@ def render(
         "## Table 5: ant-maze",
         "",
         *table5_section(sums, "antmaze", behaviour, other),
+        "",
+        "### Ant-maze: how the episodes end",
+        "",
+        *antmaze_failure_section(sums),
         "",
         "## Table 6 analogue: TD3+BC, TD3+BC with EAS at evaluation, EDP-TD3 (RAT)",
         "",

@@ -541,9 +541,14 @@ def _deferred_evaluation(cfgs: list[RunConfig]) -> dict[int, dict]:
         per_seed = np.asarray(res["scores"], np.float64).mean(-1)  # (checkpoints, seeds)
         merged = known | {x: row.tolist() for x, row in zip(missing, per_seed, strict=True)}
         steps = sorted(merged)
+        flipped = sm.flipped_history(Path(cfgs[i].run_dir))
+        if "flipped" in res:  # ant-maze
+            rates = np.asarray(res["flipped"], np.float64).mean(-1)
+            flipped |= {x: row.tolist() for x, row in zip(missing, rates, strict=True)}
         out[i] = {
             "steps": steps,
             "history": [merged[x] for x in steps],
+            "flipped": flipped,
             "timing": timing,
             "share": 1.0 / len(todo),
             "evaluated_steps": missing,

@@ -70,20 +70,41 @@ def seed_stats(per_seed) -> dict[str, Any]:
     return {"per_seed": [float(x) for x in v], "mean": float(v.mean()), "std": float(v.std())}
 
 
-def eval_history(run_dir: Path) -> tuple[list[int], list[list[float]], int | None]:
-    """(evaluation steps, per-evaluation per-seed scores, checkpoint step) from the run's latest
-    checkpoint, which carries the whole history (metrics.jsonl holds only seed means)."""
+def _latest_meta(run_dir: Path) -> tuple[dict, int] | None:
     if not ck.checkpoint_dir(run_dir).is_dir():
-        return [], [], None
+        return None
     mngr = ck.Checkpointer(run_dir, read_only=True)
     try:
         step = mngr.latest_step()
-        if step is None:
-            return [], [], None
-        meta = mngr.read_meta(step)
+        return None if step is None else (mngr.read_meta(step), int(step))
     finally:
         mngr.close()
-    return [int(s) for s in meta["eval_steps"]], meta["eval_history"], int(step)
+
+
+def eval_history(run_dir: Path) -> tuple[list[int], list[list[float]], int | None]:
+    """(evaluation steps, per-evaluation per-seed scores, checkpoint step) from the run's latest
+    checkpoint, which carries the whole history (metrics.jsonl holds only seed means)."""
+    found = _latest_meta(run_dir)
+    if found is None:
+        return [], [], None
+    meta, step = found
+    return [int(s) for s in meta["eval_steps"]], meta["eval_history"], step
+
+
+def flipped_history(run_dir: Path) -> dict[int, list[float]]:
+    """Ant-maze: {evaluation step: per-seed fraction of episodes that flipped the ant} of the
+    evaluations that measured it (`record.RunRecord.flipped`), from the latest checkpoint."""
+    found = _latest_meta(run_dir)
+    rows = [] if found is None else found[0].get("eval_flipped", [])
+    return {int(step): [float(x) for x in per_seed] for step, per_seed in rows}
+
+
+def flipped_field(flipped: dict[int, list[float]]) -> dict[str, Any] | None:
+    """The summary's `eval_flipped`: the steps that measured it and their per-seed fractions."""
+    if not flipped:
+        return None
+    steps = sorted(flipped)
+    return {"steps": steps, "per_seed": [flipped[x] for x in steps]}
 
 
 def train_cost(run_dir: Path, deferred: dict | None = None) -> dict[str, Any]:
@@ -226,9 +247,11 @@ def train_summary(
     the history and adds its share of that program's time to the cost."""
     if deferred is None:
         steps, history, _ = eval_history(run_dir)
+        flipped = flipped_history(run_dir)
         cost = train_cost(run_dir)
     else:
         steps, history = deferred["steps"], deferred["history"]
+        flipped = deferred.get("flipped", {})
         cost = train_cost(run_dir, deferred)
     h = np.asarray(history, np.float64).reshape(len(steps), -1)
     cfg_dict = cfg.to_dict()
@@ -237,6 +260,7 @@ def train_summary(
         "episodes": int(cfg.eval.episodes),
         "eval_steps": steps,
         "eval_per_seed": h.tolist(),  # (evaluations, seeds)
+        "eval_flipped": flipped_field(flipped),  # ant-maze
         "rat": seed_stats(em.rat(h)),
         "oms": seed_stats(em.oms(h)),
         "rat_window": em.RAT_WINDOW,

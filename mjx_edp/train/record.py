@@ -37,6 +37,9 @@ class RunRecord:
     ckpt: Checkpointer
     history: list[list[float]] = dataclasses.field(default_factory=list)  # per eval, per seed
     history_steps: list[int] = dataclasses.field(default_factory=list)
+    # Ant-maze: [step, per-seed fraction of episodes that flipped the ant] per evaluation that
+    # measured it (runs from before it was measured resume without the earlier ones).
+    flipped: list[list] = dataclasses.field(default_factory=list)
     sink: MetricSink | None = None
     session: dict | None = None
 
@@ -73,6 +76,7 @@ class RunRecord:
     def restore(self, step: int, target: TrainState) -> TrainState:
         state, meta = self.ckpt.restore(step, target)
         self.history, self.history_steps = meta["eval_history"], meta["eval_steps"]
+        self.flipped = meta.get("eval_flipped", [])
         return state
 
     def open_sink(self, resume_step: int | None) -> None:
@@ -96,6 +100,8 @@ class RunRecord:
         s = em.summarize(cfg.env.name, result)
         self.history.append([float(x) for x in s.pop("per_seed")])
         self.history_steps.append(step)
+        if "flipped_per_seed" in s:
+            self.flipped.append([step, [float(x) for x in s.pop("flipped_per_seed")]])
         h = np.asarray(self.history)
         out = {f"eval/{k}": v for k, v in s.items()}
         out["eval/oms"] = float(em.oms(h).mean())
@@ -121,6 +127,7 @@ class RunRecord:
             "act_dim": act_dim,
             "eval_history": self.history,
             "eval_steps": self.history_steps,
+            "eval_flipped": self.flipped,
         }
         self.ckpt.save(step, state, meta)
 
