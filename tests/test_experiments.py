@@ -989,3 +989,38 @@ def test_report_checks_that_one_sampler_evaluated_twice_agrees():
     assert "equal to the bit on hopper-medium; different on walker2d-medium (H100" in text
     assert "up to 9.0 apart" in text
     assert report.same_sampler_check({t: {} for t in report.TABLES}) == []
+
+
+def test_report_sets_eas_beside_one_sample_at_the_first_and_last_checkpoint():
+    """RAT over a short run averages its whole curve: the section shows EAS against the no-EAS
+    re-evaluations checkpoint by checkpoint and counts where EAS ends best."""
+    from mjx_edp.experiments.tables import noise_name, tau_name
+
+    steps = [10_000, 20_000]
+
+    def ablation(scores):
+        rat = {"mean": float(np.mean(scores)), "std": 0.0, "per_seed": []}
+        return {"checkpoint_steps": steps, "scores_per_seed": scores, "rat": rat}
+
+    eas = [[1.0, 3.0], [50.0, 52.0]]  # worse first, best last
+    sums = {t: {} for t in report.TABLES}
+    sums["locomotion"]["halfcheetah-medium__edp_td3"] = {
+        "eval_steps": steps,
+        "eval_per_seed": eas,
+        "rat": {"mean": float(np.mean(eas)), "std": 0.0, "per_seed": []},
+    }
+    sums["ablations"] = {
+        f"halfcheetah-medium__{tau_name(1.0)}": ablation([[20.0, 20.0], [40.0, 40.0]]),
+        f"halfcheetah-medium__{noise_name(0.0)}": ablation([[30.0, 30.0], [45.0, 45.0]]),
+    }
+    lines = report.eas_stage_section(sums)
+    row = next(x for x in lines if x.startswith("| halfcheetah-medium |"))
+    assert row == (
+        "| halfcheetah-medium | 10k / 20k | 2.0 | 20.0 | 30.0 | 51.0 | 40.0 | 45.0 | 26.5 | 30.0 "
+        "| 37.5 |"
+    )
+    assert (
+        "last checkpoint on 1 of 1 datasets (halfcheetah-medium), by RAT on 0 (none)" in (lines[-2])
+    )
+    del sums["ablations"][f"halfcheetah-medium__{noise_name(0.0)}"]
+    assert report.eas_stage_section(sums) == []  # a run without both re-evaluations: no section

@@ -356,7 +356,7 @@ def ablation_section(sums: Summaries, other: set[tuple[str, str]] = frozenset())
             ]
             lines.append(f"| {d} | " + " | ".join(row) + " |")
         lines.append("")
-    return lines + same_sampler_check(sums)
+    return lines + same_sampler_check(sums) + eas_stage_section(sums)
 
 
 def same_sampler_check(sums: Summaries) -> list[str]:
@@ -390,6 +390,63 @@ def same_sampler_check(sums: Summaries) -> list[str]:
         f"{'; '.join(differ)}. There the evaluation is not bitwise reproducible: MJX physics on "
         "the GPU (suspected: its scatter-adds of contact forces), measured by "
         "`benchmarks/determinism.py`; a chaotic env turns the last bit into another episode.",
+        "",
+    ]
+
+
+def _by_step(steps, scores_per_seed) -> dict[int, float]:
+    """Checkpoint step -> score averaged over seeds."""
+    return {int(k): float(np.mean(v)) for k, v in zip(steps, scores_per_seed, strict=True)}
+
+
+def eas_stage_section(sums: Summaries) -> list[str]:
+    """EAS (the EDP-TD3 run's own evaluation) beside one sample (tau = 1) and zero initial
+    noise, at the run's first and last checkpoints. Why: with 100k steps and an evaluation every
+    10k, RAT averages the whole learning curve, so a selection that hurts while the critic is
+    young and helps once it has learned shows only as a lower RAT."""
+    rows, best_last, best_rat = [], [], []
+    for d in LOCOMOTION_DATASETS:
+        run = _get(sums, "locomotion", d, "edp_td3")
+        one, zero = (_get(sums, "ablations", d, n) for n in (tau_name(1.0), noise_name(0.0)))
+        if run is None or one is None or zero is None:
+            continue
+        eas = _by_step(run["eval_steps"], run["eval_per_seed"])
+        one_s, zero_s = (_by_step(c["checkpoint_steps"], c["scores_per_seed"]) for c in (one, zero))
+        steps = sorted(set(eas) & set(one_s) & set(zero_s))
+        if not steps:
+            continue
+        first, last = steps[0], steps[-1]
+        cells = [_num(x[k]) for k in (first, last) for x in (eas, one_s, zero_s)]
+        rats = [c["rat"]["mean"] for c in (run, one, zero)]
+        if eas[last] >= max(one_s[last], zero_s[last]):
+            best_last.append(d)
+        if rats[0] >= max(rats[1:]):
+            best_rat.append(d)
+        rows.append(
+            f"| {d} | {first // 1000}k / {last // 1000}k | "
+            + " | ".join(cells + [_num(r) for r in rats])
+            + " |"
+        )
+    if not rows:
+        return []
+    n = len(rows)
+    return [
+        "### EAS by training stage",
+        "",
+        "Mean over seeds of one EDP-TD3 run's checkpoints: EAS (its own evaluation, "
+        "`num_candidates` 50), one sample (tau = 1) and zero initial noise (both EAS off), at the "
+        "first and the last checkpoint, and RAT over all of them. With a 100k-step run evaluated "
+        "every 10k, RAT is the mean of the whole learning curve, so a selection by a critic that "
+        "is still wrong early lowers RAT even where it is best by the end.",
+        "",
+        "| dataset | first / last | EAS | one sample | noise 0 | EAS | one sample | noise 0 | "
+        "RAT EAS | RAT one sample | RAT noise 0 |",
+        "|---|---|" + "---:|" * 9,
+        *rows,
+        "",
+        f"EAS is the best of the three at the last checkpoint on {len(best_last)} of {n} "
+        f"datasets ({', '.join(best_last) or 'none'}), by RAT on {len(best_rat)} "
+        f"({', '.join(best_rat) or 'none'}).",
         "",
     ]
 
