@@ -239,4 +239,4 @@ def test_ant_maze_trajectory_plot(tmp_path):
     from mjx_edp.experiments import summary as sm
 
     (last,) = [r for r in read_metrics(run) if "eval/flipped_rate" in r]
-    assert sm.flipped_history(run) == {10: [last["eval/flipped_rate"]]}
+    assert sm.recorded_evals(run).flipped == {10: [last["eval/flipped_rate"]]}

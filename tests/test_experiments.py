@@ -402,7 +402,7 @@ def test_deferred_evaluation_scores_as_the_loop_does(iql_run, tmp_path):
     assert got["config"]["eval"]["deferred"] is True
     assert got["cost"]["deferred_eval"]["steps"] == [20, 40]
     assert got["cost"]["eval_s"] == pytest.approx(got["cost"]["deferred_eval"]["run_s"], abs=1e-3)
-    steps, history, _ = sm.eval_history(Path(d.root) / cell.key)
+    steps, history, _, _ = sm.recorded_evals(Path(d.root) / cell.key)
     assert steps == [] and history == []  # the loop evaluated nothing
     # A deferred run and a plain one are the same run: neither summary conflicts with the other.
     assert runner.status(cell, dataclasses.replace(s, metrics=d.metrics)).action == "done"
@@ -801,8 +801,8 @@ def test_deferred_evaluation_merges_flip_rates(tmp_path, monkeypatch):
     its checkpoint already holds (a run evaluated in part by the loop), keyed by step."""
     s = settings(tmp_path, steps=30, eval_every=10, episodes=4)
     cfg = runner.train_config(tables.select("antmaze", ["antmaze-umaze", "edp_iql"])[0], s)
-    monkeypatch.setattr(sm, "eval_history", lambda d: ([10], [[5.0] * s.seeds], 10))
-    monkeypatch.setattr(sm, "flipped_history", lambda d: {10: [0.5] * s.seeds})
+    recorded = sm.RecordedEvals([10], [[5.0] * s.seeds], {10: [0.5] * s.seeds}, 10)
+    monkeypatch.setattr(sm, "recorded_evals", lambda d: recorded)
     monkeypatch.setattr(batch, "load_run", lambda d, which: d)
     flipped = np.zeros((2, s.seeds, 4), bool)
     flipped[1, 0, :3] = True  # step 30, seed 0: 3 of 4 episodes
@@ -852,14 +852,14 @@ def test_summary_of_run_needs_the_same_run(tmp_path, monkeypatch):
     summ = {"steps": 20, "eval_steps": [10, 20], "eval_per_seed": [[1.0, 2.0], [3.0, 4.0]]}
     path = root / "antmaze" / "antmaze-umaze__edp_iql.json"
     path.write_text(json.dumps(summ))
-    history = {"v": ([10, 20], [[1.0, 2.0], [3.0, 4.0]], 20)}
-    monkeypatch.setattr(sm, "eval_history", lambda d: history["v"])
+    history = {"v": sm.RecordedEvals([10, 20], [[1.0, 2.0], [3.0, 4.0]], {}, 20)}
+    monkeypatch.setattr(sm, "recorded_evals", lambda d: history["v"])
     assert figures.summary_of_run(root, run_dir) == path
-    history["v"] = ([], [], 20)  # a deferred evaluation: the scores are in the summary only
+    history["v"] = sm.RecordedEvals([], [], {}, 20)  # deferred evaluation: scores in the summary
     assert figures.summary_of_run(root, run_dir) == path
-    history["v"] = ([10], [[1.0, 2.5]], 20)  # another run of the same cell
+    history["v"] = sm.RecordedEvals([10], [[1.0, 2.5]], {}, 20)  # another run of the same cell
     assert figures.summary_of_run(root, run_dir) is None
-    history["v"] = ([10, 20], [[1.0, 2.0], [3.0, 4.0]], 10)  # not its last checkpoint
+    history["v"] = sm.RecordedEvals([10, 20], [[1.0, 2.0], [3.0, 4.0]], {}, 10)  # not the last
     assert figures.summary_of_run(root, run_dir) is None
     other = tmp_path / "runs" / "my_run"
     other.mkdir()

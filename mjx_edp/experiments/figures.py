@@ -167,7 +167,7 @@ def summary_of_run(metrics_root: str | Path, run_dir: str | Path) -> Path | None
     if not path.is_file():
         return None
     summ = json.loads(path.read_text())
-    steps, history, last = sm.eval_history(run_dir)
+    steps, history, _, last = sm.recorded_evals(run_dir)
     known = dict(zip(summ.get("eval_steps", []), summ.get("eval_per_seed", []), strict=False))
     same = last == summ.get("steps") and all(
         x in known and np.allclose(known[x], row) for x, row in zip(steps, history, strict=True)

@@ -523,10 +523,10 @@ def _deferred_evaluation(cfgs: list[RunConfig]) -> dict[int, dict]:
     `share` this run's part of it."""
     todo = []
     for i, cfg in enumerate(cfgs):
-        done, history, _ = sm.eval_history(Path(cfg.run_dir))
-        missing = [x for x in eval_steps(cfg) if x not in done]
+        rec = sm.recorded_evals(Path(cfg.run_dir))
+        missing = [x for x in eval_steps(cfg) if x not in rec.steps]
         if missing:
-            todo.append((i, dict(zip(done, history, strict=True)), missing))
+            todo.append((i, rec, missing))
     if not todo:
         return {}
     runs = [batch.load_run(cfgs[i].run_dir, missing) for i, _, missing in todo]
@@ -537,11 +537,12 @@ def _deferred_evaluation(cfgs: list[RunConfig]) -> dict[int, dict]:
         runs, cfgs[0].eval.episodes, None, cfgs[0].eval.backend, record_xy=record_xy
     )
     out = {}
-    for (i, known, missing), res in zip(todo, results, strict=True):
+    for (i, rec, missing), res in zip(todo, results, strict=True):
         per_seed = np.asarray(res["scores"], np.float64).mean(-1)  # (checkpoints, seeds)
+        known = dict(zip(rec.steps, rec.history, strict=True))
         merged = known | {x: row.tolist() for x, row in zip(missing, per_seed, strict=True)}
         steps = sorted(merged)
-        flipped = sm.flipped_history(Path(cfgs[i].run_dir))
+        flipped = dict(rec.flipped)
         if "flipped" in res:  # ant-maze
             rates = np.asarray(res["flipped"], np.float64).mean(-1)
             flipped |= {x: row.tolist() for x, row in zip(missing, rates, strict=True)}

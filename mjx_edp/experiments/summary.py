@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -81,22 +81,25 @@ def _latest_meta(run_dir: Path) -> tuple[dict, int] | None:
         mngr.close()
 
 
-def eval_history(run_dir: Path) -> tuple[list[int], list[list[float]], int | None]:
-    """(evaluation steps, per-evaluation per-seed scores, checkpoint step) from the run's latest
-    checkpoint, which carries the whole history (metrics.jsonl holds only seed means)."""
+class RecordedEvals(NamedTuple):
+    """What a run's latest checkpoint says about its evaluations (metrics.jsonl holds only seed
+    means): the steps, per-evaluation per-seed scores, ant-maze's per-seed flip fractions of the
+    evaluations that measured them (`record.RunRecord.flipped`), and the checkpoint's step."""
+
+    steps: list[int]
+    history: list[list[float]]
+    flipped: dict[int, list[float]]
+    checkpoint_step: int | None
+
+
+def recorded_evals(run_dir: Path) -> RecordedEvals:
+    """One read of the latest checkpoint's metadata (a run without one: nothing recorded)."""
     found = _latest_meta(run_dir)
     if found is None:
-        return [], [], None
+        return RecordedEvals([], [], {}, None)
     meta, step = found
-    return [int(s) for s in meta["eval_steps"]], meta["eval_history"], step
-
-
-def flipped_history(run_dir: Path) -> dict[int, list[float]]:
-    """Ant-maze: {evaluation step: per-seed fraction of episodes that flipped the ant} of the
-    evaluations that measured it (`record.RunRecord.flipped`), from the latest checkpoint."""
-    found = _latest_meta(run_dir)
-    rows = [] if found is None else found[0].get("eval_flipped", [])
-    return {int(step): [float(x) for x in per_seed] for step, per_seed in rows}
+    flipped = {int(x): [float(v) for v in per_seed] for x, per_seed in meta.get("eval_flipped", [])}
+    return RecordedEvals([int(x) for x in meta["eval_steps"]], meta["eval_history"], flipped, step)
 
 
 def flipped_field(flipped: dict[int, list[float]]) -> dict[str, Any] | None:
@@ -246,8 +249,7 @@ def train_summary(
     runner's batched evaluation of its checkpoints (`runner._deferred_evaluation`), which gives
     the history and adds its share of that program's time to the cost."""
     if deferred is None:
-        steps, history, _ = eval_history(run_dir)
-        flipped = flipped_history(run_dir)
+        steps, history, flipped, _ = recorded_evals(run_dir)
         cost = train_cost(run_dir)
     else:
         steps, history = deferred["steps"], deferred["history"]
