@@ -179,7 +179,12 @@ def _count(sums: Summaries, table: str) -> tuple[int, int]:
 
 
 def _values(sums: Summaries, table: str, field: str) -> str:
-    vals = sorted({json.dumps(s.get(field), sort_keys=True) for s in _own(sums, table)})
+    return _distinct(s.get(field) for s in _own(sums, table))
+
+
+def _distinct(values) -> str:
+    """The values once each ("mixed" in bold where they differ; a dash where there are none)."""
+    vals = sorted({json.dumps(v, sort_keys=True) for v in values})
     if not vals:
         return DASH
     shown = ", ".join(f"{json.loads(v):,}" if v.isdigit() else v for v in vals)
@@ -356,7 +361,7 @@ def ablation_section(sums: Summaries, other: set[tuple[str, str]] = frozenset())
             ]
             lines.append(f"| {d} | " + " | ".join(row) + " |")
         lines.append("")
-    return lines + same_sampler_check(sums) + eas_stage_section(sums)
+    return lines + same_sampler_check(sums)
 
 
 def same_sampler_check(sums: Summaries) -> list[str]:
@@ -404,7 +409,7 @@ def eas_stage_section(sums: Summaries) -> list[str]:
     noise, at the run's first and last checkpoints. Why: with 100k steps and an evaluation every
     10k, RAT averages the whole learning curve, so a selection that hurts while the critic is
     young and helps once it has learned shows only as a lower RAT."""
-    rows, best_last, best_rat = [], [], []
+    rows, best_last, best_rat, runs = [], [], [], []
     for d in LOCOMOTION_DATASETS:
         run = _get(sums, "locomotion", d, "edp_td3")
         one, zero = (_get(sums, "ablations", d, n) for n in (tau_name(1.0), noise_name(0.0)))
@@ -415,6 +420,7 @@ def eas_stage_section(sums: Summaries) -> list[str]:
         steps = sorted(set(eas) & set(one_s) & set(zero_s))
         if not steps:
             continue
+        runs.append(run)
         first, last = steps[0], steps[-1]
         cells = [_num(x[k]) for k in (first, last) for x in (eas, one_s, zero_s)]
         rats = [c["rat"]["mean"] for c in (run, one, zero)]
@@ -430,14 +436,17 @@ def eas_stage_section(sums: Summaries) -> list[str]:
     if not rows:
         return []
     n = len(rows)
+    candidates = _distinct((r.get("sampling") or {}).get("num_candidates") for r in runs)
+    length, every = (_distinct(r.get(k) for r in runs) for k in ("steps", "eval_every"))
     return [
         "### EAS by training stage",
         "",
         "Mean over seeds of one EDP-TD3 run's checkpoints: EAS (its own evaluation, "
-        "`num_candidates` 50), one sample (tau = 1) and zero initial noise (both EAS off), at the "
-        "first and the last checkpoint, and RAT over all of them. With a 100k-step run evaluated "
-        "every 10k, RAT is the mean of the whole learning curve, so a selection by a critic that "
-        "is still wrong early lowers RAT even where it is best by the end.",
+        f"`num_candidates` {candidates}), one sample (tau = 1) and zero initial noise (both EAS "
+        "off), at the first and the last checkpoint, and RAT over all of them. With "
+        f"{length}-step runs evaluated every {every} steps, RAT is the mean of the whole learning "
+        "curve, so a selection by a critic that is still wrong early lowers RAT even where it is "
+        "best by the end.",
         "",
         "| dataset | first / last | EAS | one sample | noise 0 | EAS | one sample | noise 0 | "
         "RAT EAS | RAT one sample | RAT noise 0 |",
@@ -701,6 +710,7 @@ def render(
         "most cases).",
         "",
         *ablation_section(sums, other),
+        *eas_stage_section(sums),
         "## Learning curves",
         "",
     ]
