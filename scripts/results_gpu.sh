@@ -97,17 +97,18 @@ for d in $DATASETS; do
 done
 generate $(printf '%s\n' "${FIRST[@]}" | sort -u)
 [ ${#SECOND[@]} -gt 0 ] && generate "${SECOND[@]}"
-check_samples() {  # check_samples DATASET...: is each docs/datasets.md's sample?
+check_samples() {  # check_samples DATASET...: is each docs/datasets.md's sample (`report.sample_id`)?
   JAX_PLATFORMS=cpu python3 - "$@" <<'EOF' 2>&1 | log
 import sys
 from mjx_edp.data.__main__ import info
-from mjx_edp.experiments.report import documented_datasets
+from mjx_edp.experiments.report import documented_datasets, sample_id
 doc = documented_datasets("docs/datasets.md")
 for name in sys.argv[1:]:
     s, d = info(name), doc.get(name)
-    same = d is not None and (s["transitions"], s["episodes"]) == (d["transitions"], d["episodes"])
+    same = d is not None and sample_id(s) == sample_id(d)
+    isa = s.get("metadata", {}).get("generator/policy_isa") or "?"
     print(f"{name}: {s['transitions']} transitions, {s['episodes']} episodes, normalized "
-          f"{s['normalized_score']:.1f}; docs/datasets.md: {d}; "
+          f"{s['normalized_score']:.1f} (policy ISA {isa}); docs/datasets.md: {d}; "
           + ("the same sample" if same else "ANOTHER SAMPLE than docs/datasets.md"))
 EOF
 }

@@ -426,7 +426,13 @@ def test_a_done_cell_on_another_dataset_sample_says_so(iql_run, tmp_path):
     path.write_text(json.dumps(summary))
     st = runner.status(cell, d)
     assert st.action == "done" and "another sample of hopper-medium" in st.detail
-    assert f"({episodes + 7} episodes vs {episodes})" in st.detail
+    ours = round(summary["dataset_info"]["normalized_score"], 1)
+    assert f"({episodes + 7} episodes, behaviour {ours} vs {episodes} episodes" in st.detail
+    # the same episode count with another behaviour score is another sample too (ant-maze)
+    summary["dataset_info"].update(episodes=episodes, normalized_score=ours + 2.8)
+    path.write_text(json.dumps(summary))
+    st = runner.status(cell, d)
+    assert "another sample" in st.detail and f"behaviour {round(ours + 2.8, 1)} vs" in st.detail
 
 
 def test_table6_td3bc_with_eas(table6_run):
@@ -572,6 +578,7 @@ def test_report_names_cells_trained_on_another_dataset_sample(tmp_path):
         "|---|---:|---:|---:|---:|---|\n"
         "| walker2d-medium | 1000000 | 2650 | 1349.8 ± 906.6 | 29.4 | generated |\n"
         "| hopper-medium | 1000000 | 2914 | 1098.6 ± 225.3 | 34.4 | generated |\n"
+        "| antmaze-umaze | 1000000 | 1000 | 95.5 ± 179.3 (success 59%) | 58.9 | generated |\n"
     )
     doc = report.documented_datasets(md)
     assert doc["walker2d-medium"] == {"transitions": 1000000, "episodes": 2650, "normalized": 29.4}
@@ -591,10 +598,17 @@ def test_report_names_cells_trained_on_another_dataset_sample(tmp_path):
         "walker2d-medium__edp_td3": summary("walker2d-medium", "edp_td3", 2610, 29.83),
         "hopper-medium__td3bc": summary("hopper-medium", "td3bc", 2914, 34.38),  # the same
     }
+    # ant-maze episodes all last 1000 steps: only the behaviour score tells its samples apart
+    sums["antmaze"] = {
+        "antmaze-umaze__edp_iql": summary("antmaze-umaze", "edp_iql", 1000, 58.9),  # the same
+        "antmaze-umaze__diffusion_bc": summary("antmaze-umaze", "diffusion_bc", 1000, 61.7),
+    }
     lines = report.dataset_deviations(sums, doc)
     assert lines == [
+        "- antmaze-umaze: 1000000 transitions, 1000 episodes, behaviour 61.7 "
+        "(docs/datasets.md: 1000000, 1000, 58.9); cells diffusion BC, run on NVIDIA H200",
         "- walker2d-medium: 1000000 transitions, 2610 episodes, behaviour 29.8 "
-        "(docs/datasets.md: 1000000, 2650, 29.4); cells EDP-TD3, TD3+BC, run on NVIDIA H200"
+        "(docs/datasets.md: 1000000, 2650, 29.4); cells EDP-TD3, TD3+BC, run on NVIDIA H200",
     ]
     assert report.dataset_deviations({t: {} for t in report.TABLES}, doc) == []
     # the tables mark those cells (and Table 6's evaluation of their checkpoints) with a dagger;
@@ -606,7 +620,11 @@ def test_report_names_cells_trained_on_another_dataset_sample(tmp_path):
     behaviour = report.behaviour_scores(sums, md)
     assert behaviour["walker2d-medium"] == 29.4
     other = report.other_sample_cells(sums, doc)
-    assert other == {("walker2d-medium", "td3bc"), ("walker2d-medium", "edp_td3")}
+    assert other == {
+        ("walker2d-medium", "td3bc"),
+        ("walker2d-medium", "edp_td3"),
+        ("antmaze-umaze", "diffusion_bc"),
+    }
     text = "\n".join(report.table5_section(sums, "locomotion", behaviour, other))
     text += "\n".join(report.table6_section(sums, other))
     assert "| walker2d-medium | 29.4 | TD3+BC | 40.0 ± 1.0 † | 40.0 ± 1.0 † |" in text

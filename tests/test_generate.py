@@ -109,6 +109,18 @@ def test_deterministic_for_a_seed(cheetah):
     assert not np.array_equal(a["actions"], c["actions"])
 
 
+def test_cpu_isa_is_the_cpus_widest_capped_by_xla_flags():
+    """The instruction set a CPU policy's arithmetic used (samples differ between them)."""
+    flags = "fpu sse4_1 sse4_2 avx fma avx2 avx512f avx512bw"
+    assert gen.cpu_isa(flags, "") == "AVX512"
+    assert (
+        gen.cpu_isa(flags, "--xla_force_host_platform_device_count=4 --xla_cpu_max_isa=avx")
+        == "AVX"
+    )
+    assert gen.cpu_isa("fpu sse4_2 avx avx2", "--xla_cpu_max_isa=AVX512") == "AVX2"  # no raise
+    assert gen.cpu_isa("fp asimd neon", "") == ""  # not x86
+
+
 def test_random_dataset_end_to_end(tmp_path, monkeypatch, caplog):
     monkeypatch.setenv("MJX_EDP_DATA_DIR", str(tmp_path))
     monkeypatch.setitem(gen.DEFAULT_SIZES, "random", 2000)  # the auto-generated size
@@ -224,9 +236,11 @@ def test_policy_recipes_end_to_end(tmp_path, monkeypatch):
         np.testing.assert_array_equal(again[k], np.asarray(me[k], again[k].dtype))
     _, meta3 = gen.generate_arrays("hopper-medium-expert", transitions=1000, **kw)
     assert "reused_from_cache" not in meta3["provenance"]
-    # MuJoCo C recipes run their policy on the CPU wherever they run (the same sample as here)
+    # MuJoCo C recipes run their policy on the CPU wherever they run (the same sample on a CPU
+    # of the same instruction set)
     assert meta["generator"]["backend"] == "c" and gen.policy_device("c").platform == "cpu"
     assert meta["generator"]["policy_device"].startswith("cpu:")
+    assert meta["generator"]["policy_isa"] == gen.cpu_isa()  # the arithmetic of this sample
     mr, meta = gen.generate_arrays("hopper-medium-replay", transitions=800, **kw)
     assert len(mr["rewards"]) == 800
     rows = [s["rows"] for s in json.loads(meta["provenance"]["policy"]["snapshots"])]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -121,12 +122,25 @@ def behaviour_scores(sums: Summaries, datasets_md: str | Path | None) -> dict[st
     return out
 
 
+def sample_id(info: dict[str, Any]) -> tuple:
+    """What tells two samples of one dataset recipe apart, from a summary's `dataset_info` or a
+    docs/datasets.md row: size, episode count and the behaviour score at the docs' precision.
+    Ant-maze episodes all end at their 1000-step timeout, so only the score separates them
+    (antmaze-umaze: 58.9 in docs/datasets.md, 61.7 generated on an AVX2 CPU)."""
+    score = info.get("normalized_score", info.get("normalized"))
+    return (
+        info.get("transitions"),
+        info.get("episodes"),
+        None if score is None else round(float(score), 1),
+    )
+
+
 def _other_sample(s: dict, documented: dict[str, dict]) -> bool:
     """Whether a training cell used another sample of its dataset than docs/datasets.md's."""
     info, doc = s.get("dataset_info") or {}, documented.get(s["dataset"])
     if doc is None or not info:
         return False
-    return (info.get("transitions"), info.get("episodes")) != (doc["transitions"], doc["episodes"])
+    return sample_id(info) != sample_id(doc)
 
 
 def other_sample_cells(sums: Summaries, documented: dict[str, dict]) -> set[tuple[str, str]]:
@@ -144,7 +158,7 @@ def dataset_deviations(sums: Summaries, documented: dict[str, dict]) -> list[str
     """One line per dataset sample, other than the documented one, that training cells used.
     Generation is deterministic per recipe, seed and floating point: a sample made where the
     behaviour policy's arithmetic differs (another device) is another draw of the same recipe,
-    and its episode count tells it apart."""
+    and its episode count or behaviour score tells it apart (`summary.sample_id`)."""
     samples: dict[tuple, list[str]] = {}
     for table in ("locomotion", "antmaze"):
         for s in _own(sums, table):

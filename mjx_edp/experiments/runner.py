@@ -63,6 +63,7 @@ from mjx_edp.eval import batch
 from mjx_edp.eval import metrics as em
 from mjx_edp.experiments import figures, variants
 from mjx_edp.experiments import summary as sm
+from mjx_edp.experiments.report import sample_id
 from mjx_edp.experiments.tables import EAS_ALGO, Cell, with_sources
 from mjx_edp.train import checkpoint as ck
 from mjx_edp.train.config import (
@@ -182,10 +183,10 @@ def _summary_diff(summary: dict, cfg: RunConfig) -> list[str]:
 
 
 @functools.lru_cache(maxsize=32)
-def _local_sample(name: str, path: str, mtime: float) -> tuple[int, int] | None:
-    """(transitions, episodes) of the local dataset, as a summary records them (once per file)."""
+def _local_sample(name: str, path: str, mtime: float) -> tuple | None:
+    """`report.sample_id` of the local dataset, as a summary records it (once per file)."""
     info = sm.dataset_info(name)
-    return None if info is None else (info["transitions"], info["episodes"])
+    return None if info is None else sample_id(info)
 
 
 def _other_sample_note(cell: Cell, summary: dict) -> str:
@@ -201,12 +202,16 @@ def _other_sample_note(cell: Cell, summary: dict) -> str:
     except DatasetError:
         return ""
     local = _local_sample(cell.dataset, str(path), path.stat().st_mtime)
-    theirs = (info.get("transitions"), info.get("episodes"))
+    theirs = sample_id(info)
     if local is None or local == theirs:
         return ""
+
+    def words(sample):
+        return f"{sample[1]} episodes, behaviour {sample[2]}"
+
     return (
-        f"; measured on another sample of {cell.dataset} than the local file ({theirs[1]} "
-        f"episodes vs {local[1]}): move its summary away to retrain on this one"
+        f"; measured on another sample of {cell.dataset} than the local file ({words(theirs)} "
+        f"vs {words(local)}): move its summary away to retrain on this one"
     )
 
 

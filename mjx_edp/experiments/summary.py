@@ -217,6 +217,9 @@ def dataset_info(name: str) -> dict[str, Any] | None:
     out = {k: s.get(k) for k in keys}
     if "success_rate" in s:
         out["success_rate"] = s["success_rate"]
+    isa = (s.get("metadata") or {}).get("generator/policy_isa")
+    if isa:  # the CPU arithmetic that made this sample (`generate.cpu_isa`)
+        out["policy_isa"] = isa
     return out
 
 

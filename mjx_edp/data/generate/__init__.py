@@ -28,6 +28,8 @@ import dataclasses
 import datetime
 import json
 import logging
+import os
+import re
 import subprocess
 import time
 import zlib
@@ -77,6 +79,37 @@ def device_label(d) -> str:
     return f"{d.platform}:{getattr(d, 'device_kind', d.platform)}"
 
 
+# x86 vector instruction sets in XLA's `--xla_cpu_max_isa` names, narrowest first.
+_ISAS = ("SSE4_2", "AVX", "AVX2", "AVX512")
+_ISA_FLAGS = {"SSE4_2": "sse4_2", "AVX": "avx", "AVX2": "avx2", "AVX512": "avx512f"}
+
+
+def cpu_isa(cpu_flags: str | None = None, xla_flags: str | None = None) -> str:
+    """The widest vector instruction set XLA's CPU compiler uses here: the CPU's (Linux
+    /proc/cpuinfo), capped by `--xla_cpu_max_isa` in XLA_FLAGS. A CPU policy's actions differ
+    in their last bits from one instruction set to another (FMA, vector width), and the chaotic
+    episodes make those bits another sample of the recipe: hopper-medium has 2914 episodes in
+    docs/datasets.md, 2902 generated with AVX2, 2913 with AVX or SSE4_2 (docs/datasets.md,
+    "Samples and CPUs"). Recorded with every generated dataset; "" where unknown (not x86)."""
+    if cpu_flags is None:
+        try:
+            text = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            text = ""
+        line = next((ln for ln in text.splitlines() if ln.startswith("flags")), "")
+        cpu_flags = line.partition(":")[2]
+    have = set(cpu_flags.split())
+    found = [isa for isa in _ISAS if _ISA_FLAGS[isa] in have]
+    if not found:
+        return ""
+    isa = found[-1]
+    xla_flags = os.environ.get("XLA_FLAGS", "") if xla_flags is None else xla_flags
+    cap = re.search(r"--xla_cpu_max_isa=(\w+)", xla_flags)
+    if cap and cap.group(1).upper() in _ISAS:
+        isa = min(isa, cap.group(1).upper(), key=_ISAS.index)
+    return isa
+
+
 def policy_device(backend: str):
     """Where a recipe's policy runs: with MuJoCo C physics (`c`) always on the CPU, so that
     `c` data is the same on a GPU machine as on a CPU one. The episodes are chaotic: a GPU
@@ -86,6 +119,11 @@ def policy_device(backend: str):
     import jax
 
     return jax.devices("cpu")[0] if backend == "c" else jax.devices()[0]
+
+
+def policy_isa(backend: str) -> str:
+    """`cpu_isa()` where the recipe's policy runs on the CPU, else "" (a GPU's arithmetic)."""
+    return cpu_isa() if policy_device(backend).platform == "cpu" else ""
 
 
 def train_behaviour_command(
@@ -273,6 +311,7 @@ def _cached_part(name, n, seed, num_envs, backend, env_config):
         "generator/num_envs": int(num_envs),
         "generator/backend": backend,
         "generator/policy_device": device_label(policy_device(backend)),
+        "generator/policy_isa": policy_isa(backend),
         "provenance/env_config": env_config,
         "provenance/policy/sha256": policy.sha256(policy.policy_path(name)),
     }
@@ -448,6 +487,7 @@ def generate_arrays(
             "backend": backend,
             "device": device_name(),
             "policy_device": device_label(device),
+            "policy_isa": policy_isa(backend),
             "git_revision": _git_revision(),
             "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
             "seconds": round(time.perf_counter() - t0, 3),
