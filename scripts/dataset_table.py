@@ -165,6 +165,21 @@ def render() -> str:
         "",
         *dataset_rows(),
         "",
+        "## Samples and CPUs",
+        "",
+        "Generation is deterministic for one recipe, seed and CPU instruction set, not across "
+        "instruction sets. The behaviour policy runs on the CPU (`generate.policy_device`); XLA "
+        "compiles it for the widest vector instruction set it finds, and the last-bit "
+        "differences of its actions (fused multiply-add, vector width) grow in the chaotic "
+        "episodes into another sample of the same recipe. Every generated file records its "
+        "policy's instruction set (`generator/policy_isa`, `generate.cpu_isa`); "
+        "`python scripts/samples_by_isa.py NAME` generates NAME once per instruction-set cap "
+        "(`XLA_FLAGS=--xla_cpu_max_isa=...`) and says which one is this table's sample. A "
+        "results cell records the sample it trained on (`report.sample_id`: size, episodes, "
+        "behaviour score; ant-maze episodes all last 1000 steps, so there only the score "
+        "differs), and docs/RESULTS.md marks cells on another sample than this table's. "
+        "Measured: docs/notes/dataset_samples_by_cpu.md.",
+        "",
         "## Behaviour policies",
         "",
         "Trained by `python -m mjx_edp.data.generate.train_behaviour ENV` (Brax SAC) and "
