@@ -234,7 +234,8 @@ def protocol_section(sums: Summaries, documented: dict[str, dict] | None = None)
             "",
             "Datasets: these training cells used another sample of the dataset's recipe than the "
             "one `docs/datasets.md` measures (same recipe, policy and seed; generated where the "
-            "behaviour policy's floating point differed, so the chaotic episodes diverge); the "
+            "behaviour policy's floating point differed - another device or CPU instruction set, "
+            "docs/datasets.md's *Samples and CPUs* - so the chaotic episodes diverge); the "
             f"tables mark them and the evaluations of their checkpoints with {OTHER_SAMPLE}, and "
             "the *behaviour data* column is docs/datasets.md's sample:",
             *deviations,
