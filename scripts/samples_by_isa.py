@@ -1,9 +1,10 @@
 """Which sample of a dataset recipe this machine makes, per CPU instruction set XLA may use.
 
     python scripts/samples_by_isa.py hopper-medium [--isas native AVX SSE4_2] [--json f.json]
+        [--transitions N]
 
 Generates DATASET (MuJoCo C physics, the behaviour policy on the CPU, the default seed and
-size) once per instruction set in a fresh process, `XLA_FLAGS=--xla_cpu_max_isa=ISA` (`native`:
+size, or N transitions) once per instruction set in a fresh process, `XLA_FLAGS=--xla_cpu_max_isa=ISA` (`native`:
 no cap), each into its own temporary cache, and prints what tells the samples apart
 (`report.sample_id`: transitions, episodes, behaviour score) beside docs/datasets.md's row.
 The recipe is deterministic for one instruction set; the policy's last-bit differences between
@@ -32,7 +33,7 @@ _INFO = (
 )
 
 
-def sample(name: str, isa: str) -> dict:
+def sample(name: str, isa: str, transitions: int | None = None) -> dict:
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     flags = env.get("XLA_FLAGS", "")
     if isa != "native":
@@ -40,11 +41,18 @@ def sample(name: str, isa: str) -> dict:
     with tempfile.TemporaryDirectory() as cache:
         env["MJX_EDP_DATA_DIR"] = cache
         gen = [sys.executable, "-m", "mjx_edp.data", "generate", name, "--backend", "c"]
-        subprocess.run(gen, env=env, cwd=ROOT, check=True, capture_output=True)
-        out = subprocess.run(
-            [sys.executable, "-c", _INFO, name], env=env, cwd=ROOT, check=True, capture_output=True
-        )
-    return json.loads(out.stdout.decode().strip().splitlines()[-1])
+        gen += ["--transitions", str(transitions)] if transitions else []
+        _run(gen, env, f"generating {name} (cap {isa})")
+        out = _run([sys.executable, "-c", _INFO, name], env, f"reading {name}")
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def _run(cmd: list[str], env: dict, what: str) -> str:
+    p = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
+    if p.returncode != 0:
+        tail = "\n".join(p.stderr.strip().splitlines()[-5:])
+        raise SystemExit(f"samples_by_isa.py: {what} failed (exit {p.returncode}):\n{tail}")
+    return p.stdout
 
 
 def main(argv=None) -> int:
@@ -52,13 +60,16 @@ def main(argv=None) -> int:
     p.add_argument("dataset")
     p.add_argument("--isas", nargs="+", default=["native", "AVX", "SSE4_2"])
     p.add_argument("--json", help="also write the rows here")
+    p.add_argument("--transitions", type=int, help="fewer than the recipe's size (a quick look)")
     args = p.parse_args(argv)
     doc = documented_datasets(ROOT / "docs" / "datasets.md").get(args.dataset)
+    if args.transitions:
+        doc = None  # a shorter file is not the documented sample
     print("| cap | policy ISA | transitions | episodes | behaviour | docs/datasets.md's sample |")
     print("|---|---|---:|---:|---:|---|")
     rows = []
     for isa in args.isas:
-        s = sample(args.dataset, isa)
+        s = sample(args.dataset, isa, args.transitions)
         same = doc is not None and sample_id(s) == sample_id(doc)
         rows.append({"cap": isa, **s, "same_as_docs": same})
         print(

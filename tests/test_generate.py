@@ -644,3 +644,23 @@ def test_train_antmaze_resumes_in_segments(tmp_path, capsys, monkeypatch):
     assert exp_prov["hyperparameters"] == dict(prov["hyperparameters"], seed=1)  # segment 1's
     for k in trained:
         np.testing.assert_array_equal(np.asarray(exported[k]), np.asarray(trained[k]))
+
+
+def test_samples_by_isa_script_generates_once_per_cap(tmp_path):
+    """scripts/samples_by_isa.py: one generation per instruction-set cap, each recording the set
+    its policy ran with (the dataset's `generator/policy_isa`)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "samples_by_isa.py"
+    spec = importlib.util.spec_from_file_location("samples_by_isa", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "rows.json"
+    args = ["hopper-medium", "--isas", "native", "SSE4_2", "--transitions", "600"]
+    assert mod.main([*args, "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["isa"] for r in rows] == [gen.cpu_isa(), "SSE4_2"]
+    assert all(r["transitions"] == 600 and not r["same_as_docs"] for r in rows)
+    with pytest.raises(SystemExit, match="generating hopper-nothing"):
+        mod.main(["hopper-nothing", "--isas", "native", "--transitions", "600"])
