@@ -435,6 +435,36 @@ def test_a_done_cell_on_another_dataset_sample_says_so(iql_run, tmp_path):
     assert "another sample" in st.detail and f"behaviour {round(ours + 2.8, 1)} vs" in st.detail
 
 
+def test_training_on_another_sample_than_the_documented_one_warns(iql_run, tmp_path, caplog):
+    """Before training on another sample than docs/datasets.md's (another CPU's arithmetic), the
+    runner says which, by how much, and with which policy instruction set it was made."""
+    s, cell, *_ = iql_run
+    local = sm.dataset_info(cell.dataset)
+    md = tmp_path / "datasets.md"
+    row = "| {} | {} | {} | 1.0 ± 0.1 | {:.1f} | generated |\n"
+    header = "| dataset | transitions | episodes | return mean ± std | normalized | source |\n"
+    md.write_text(
+        header
+        + row.format(
+            cell.dataset, local["transitions"], local["episodes"], local["normalized_score"]
+        )
+    )
+    with caplog.at_level("WARNING", logger="mjx_edp.experiments.runner"):
+        runner._warn_other_sample(cell.dataset, str(md))  # the same sample: nothing to say
+    assert not caplog.records
+    md.write_text(
+        header
+        + row.format(
+            cell.dataset, local["transitions"], local["episodes"], local["normalized_score"] + 3.0
+        )
+    )
+    with caplog.at_level("WARNING", logger="mjx_edp.experiments.runner"):
+        runner._warn_other_sample(cell.dataset, str(md))
+    (msg,) = [r.getMessage() for r in caplog.records]
+    assert f"is another sample than {md}'s" in msg and msg.startswith(f"{cell.dataset} here")
+    assert f"policy ISA {local.get('policy_isa', '?')}" in msg
+
+
 def test_table6_td3bc_with_eas(table6_run):
     s, out = table6_run
     assert out.done == ["hopper-medium__td3bc", "hopper-medium__td3bc_eas"] and not out.failed

@@ -49,6 +49,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -63,7 +64,7 @@ from mjx_edp.eval import batch
 from mjx_edp.eval import metrics as em
 from mjx_edp.experiments import figures, variants
 from mjx_edp.experiments import summary as sm
-from mjx_edp.experiments.report import sample_id
+from mjx_edp.experiments.report import documented_datasets, sample_id
 from mjx_edp.experiments.tables import EAS_ALGO, Cell, with_sources
 from mjx_edp.train import checkpoint as ck
 from mjx_edp.train.config import (
@@ -75,6 +76,8 @@ from mjx_edp.train.config import (
     TrainSection,
 )
 from mjx_edp.train.rundir import _diff
+
+log = logging.getLogger(__name__)
 
 
 class ExperimentError(ValueError):
@@ -96,6 +99,8 @@ class Settings:
     # the sample can differ where floating point does (`scripts/results_gpu.sh` checks it, and
     # `report.dataset_deviations` lists the cells trained on another sample).
     generate_backend: str | None = None
+    # The documented samples (`report.sample_id`): training on another one logs a warning.
+    datasets_md: str = "docs/datasets.md"
     progress: bool = True  # training progress bars
     # Seconds; past it no cell starts, and a training run stops right after its next checkpoint
     # (so a command with a wall-clock limit ends cleanly and the next one resumes).
@@ -187,6 +192,26 @@ def _local_sample(name: str, path: str, mtime: float) -> tuple | None:
     """`report.sample_id` of the local dataset, as a summary records it (once per file)."""
     info = sm.dataset_info(name)
     return None if info is None else sample_id(info)
+
+
+def _warn_other_sample(name: str, datasets_md: str) -> None:
+    """Say so before training on another sample of `name` than docs/datasets.md's (made where
+    the policy's arithmetic differs: docs/datasets.md, *Samples and CPUs*): its cells are then
+    marked in docs/RESULTS.md, and another machine's cells on that dataset are not comparable."""
+    doc = documented_datasets(datasets_md).get(name)
+    try:
+        path = data_registry.locate(name, generate=False).path
+    except DatasetError:
+        return
+    local = _local_sample(name, str(path), path.stat().st_mtime)
+    if doc is None or local is None or local == sample_id(doc):
+        return
+    isa = (sm.dataset_info(name) or {}).get("policy_isa") or "?"
+    log.warning(
+        "%s here (%s) is another sample than %s's: %s episodes, behaviour %s, against %s, %s "
+        "(made with policy ISA %s); its cells will be marked as on another sample in the report",
+        *(name, path, datasets_md, local[1], local[2], doc["episodes"], doc["normalized"], isa),
+    )
 
 
 def _other_sample_note(cell: Cell, summary: dict) -> str:
@@ -492,6 +517,8 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
             options = {"backend": s.generate_backend} if s.generate_backend else {}
             for i in pending:
                 data_registry.locate(cells[i].dataset, generate=True, generate_options=options)
+        for name in sorted({cells[i].dataset for i in pending}):
+            _warn_other_sample(name, s.datasets_md)
         group = [cfgs[i] for i in pending]
         hook = _budget_hook(group[0], deadline, on_chunk, s.ephemeral)
         train_cells(group, on_chunk=hook)
