@@ -158,7 +158,7 @@ def dataset_deviations(sums: Summaries, documented: dict[str, dict]) -> list[str
     """One line per dataset sample, other than the documented one, that training cells used.
     Generation is deterministic per recipe, seed and floating point: a sample made where the
     behaviour policy's arithmetic differs (another device) is another draw of the same recipe,
-    and its episode count or behaviour score tells it apart (`summary.sample_id`)."""
+    and its episode count or behaviour score tells it apart (`sample_id`)."""
     samples: dict[tuple, list[str]] = {}
     for table in ("locomotion", "antmaze"):
         for s in _own(sums, table):

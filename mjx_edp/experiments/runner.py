@@ -188,29 +188,36 @@ def _summary_diff(summary: dict, cfg: RunConfig) -> list[str]:
 
 
 @functools.lru_cache(maxsize=32)
-def _local_sample(name: str, path: str, mtime: float) -> tuple | None:
-    """`report.sample_id` of the local dataset, as a summary records it (once per file)."""
-    info = sm.dataset_info(name)
-    return None if info is None else sample_id(info)
+def _read_dataset_info(name: str, path: str, mtime: float) -> dict | None:
+    return sm.dataset_info(name)
+
+
+def _local_info(name: str) -> dict | None:
+    """`summary.dataset_info` of the local file of `name` (read once per file), None if absent."""
+    try:
+        path = data_registry.locate(name, generate=False).path
+    except DatasetError:
+        return None
+    return _read_dataset_info(name, str(path), path.stat().st_mtime)
 
 
 def _warn_other_sample(name: str, datasets_md: str) -> None:
     """Say so before training on another sample of `name` than docs/datasets.md's (made where
     the policy's arithmetic differs: docs/datasets.md, *Samples and CPUs*): its cells are then
     marked in docs/RESULTS.md, and another machine's cells on that dataset are not comparable."""
-    doc = documented_datasets(datasets_md).get(name)
-    try:
-        path = data_registry.locate(name, generate=False).path
-    except DatasetError:
+    doc, info = documented_datasets(datasets_md).get(name), _local_info(name)
+    if doc is None or info is None or sample_id(info) == sample_id(doc):
         return
-    local = _local_sample(name, str(path), path.stat().st_mtime)
-    if doc is None or local is None or local == sample_id(doc):
-        return
-    isa = (sm.dataset_info(name) or {}).get("policy_isa") or "?"
     log.warning(
-        "%s here (%s) is another sample than %s's: %s episodes, behaviour %s, against %s, %s "
+        "%s here is another sample than %s's: %s episodes, behaviour %s, against %s, %s "
         "(made with policy ISA %s); its cells will be marked as on another sample in the report",
-        *(name, path, datasets_md, local[1], local[2], doc["episodes"], doc["normalized"], isa),
+        name,
+        datasets_md,
+        info["episodes"],
+        sample_id(info)[2],
+        doc["episodes"],
+        doc["normalized"],
+        info.get("policy_isa") or "?",
     )
 
 
@@ -222,11 +229,8 @@ def _other_sample_note(cell: Cell, summary: dict) -> str:
     info = summary.get("dataset_info") or {}
     if cell.kind != "train" or not info:
         return ""
-    try:
-        path = data_registry.locate(cell.dataset, generate=False).path
-    except DatasetError:
-        return ""
-    local = _local_sample(cell.dataset, str(path), path.stat().st_mtime)
+    local_info = _local_info(cell.dataset)
+    local = None if local_info is None else sample_id(local_info)
     theirs = sample_id(info)
     if local is None or local == theirs:
         return ""
