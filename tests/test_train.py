@@ -134,6 +134,43 @@ def test_extend_finished_run_and_refuse_other_config(full_run, tmp_path, caplog)
     assert re.search(r"rewards x [0-9.e+-]+ \(return_range\)", caplog.text)
 
 
+def _forget_data_digest(run_dir):
+    path = run_dir / "run_info.json"
+    info = json.loads(path.read_text())
+    for session in info["sessions"]:
+        session.pop("data_digest", None)
+    path.write_text(json.dumps(info))
+
+
+def test_resume_refuses_other_data(full_run, tmp_path):
+    """Each session records a digest of its transitions; resuming on another sample of the
+    dataset (regenerated on another CPU) is refused before any file is touched."""
+    from mjx_edp.data.d4rl import qlearning_transitions
+    from mjx_edp.data.dataset import prepare_for_training
+    from mjx_edp.data.registry import load_flat
+    from mjx_edp.train.setup import data_digest
+
+    cfg, run_dir = full_run
+    data = prepare_for_training(qlearning_transitions(load_flat(cfg.dataset_path).data))
+    info = json.loads((run_dir / "run_info.json").read_text())
+    assert [s["data_digest"] for s in info["sessions"]] == [data_digest(data)]
+    other = data.replace(reward=np.asarray(data.reward) + np.float32(1e-3))
+    assert data_digest(other) != data_digest(data)
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy)
+    path = copy / "run_info.json"
+    info["sessions"][0]["data_digest"] = data_digest(other)
+    path.write_text(json.dumps(info))
+    before = {f: f.read_bytes() for f in copy.rglob("*") if f.is_file()}
+    longer = tiny_config(cfg.dataset_path, copy, train=dict(steps=50))
+    with pytest.raises(ConfigError, match=r"trained on other data.*another run_dir"):
+        train(longer)
+    assert {f: f.read_bytes() for f in copy.rglob("*") if f.is_file()} == before
+    _forget_data_digest(copy)  # a run from before the digest: not checked
+    train(longer)
+    assert [r["step"] for r in read_metrics(copy)][-1] == 50
+
+
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):
     data = tmp_path / "data.hdf5"
     shutil.copy(dataset, data)
@@ -142,6 +179,7 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):
     cfg = tiny_config(data, tmp_path / "run", train=dict(steps=20), algo=raw)
     train(cfg)
     write_tiny_dataset(data, reward_scale=1e37)  # same path, rewards whose squares overflow
+    _forget_data_digest(tmp_path / "run")  # else resuming on the new file is refused (below)
     with pytest.raises(TrainingDiverged, match="non-finite loss.*last good checkpoint is step 20"):
         train(tiny_config(data, tmp_path / "run", train=dict(steps=40), algo=raw))
     assert ck.Checkpointer(tmp_path / "run", read_only=True).steps() == [20]

@@ -42,11 +42,12 @@ from mjx_edp.train import rundir, runinfo
 from mjx_edp.train.config import ConfigError, RunConfig
 from mjx_edp.train.group import Layout, check_group
 from mjx_edp.train.program import state_sharding
-from mjx_edp.train.record import RunRecord
+from mjx_edp.train.record import RunRecord, check_data
 from mjx_edp.train.setup import (
     agent_record,
     build_agent,
     build_env,
+    data_digest,
     eval_sampling,
     load_dataset,
     obs_stats,
@@ -103,9 +104,10 @@ def train_cells(
     agent = build_agent(cfgs[0])
     shapes = data_registry.ENVS[cfgs[0].env.name]
     obs_dim, act_dim = shapes.obs_dim, shapes.act_dim
-    datasets = []
+    datasets, digests = [], []
     for i, c in enumerate(cfgs):  # fails before any file is touched
         transitions, label = load_dataset(c, obs_dim, act_dim)
+        digests.append(data_digest(transitions))
         datasets.append(scale_rewards(transitions, agent.config, c))
         if c.dataset is None:
             cfgs[i] = dataclasses.replace(c, dataset=label)
@@ -124,6 +126,8 @@ def train_cells(
     if not primary:  # the others follow process 0's choice (new run or resume)
         _sync("mjx_edp.train.run_dir")
     chosen = _choose_run_dirs(cfgs)
+    for c, (d, resuming, _), digest in zip(cfgs, chosen, digests, strict=True):
+        check_data(d, resuming, digest, c.dataset)
     if primary:
         for c, (d, _, _) in zip(cfgs, chosen, strict=True):
             RunRecord.prepare(c, d, agent_record(c))
@@ -182,9 +186,9 @@ def train_cells(
         "runs_in_program": layout.runs,
         "cells_in_program": len(records),
     }
-    for r in records:
+    for r, digest in zip(records, digests, strict=True):
         others = [str(o.run_dir) for o in records if o is not r]
-        r.start_session(dict(session, shared_with=others))
+        r.start_session(dict(session, shared_with=others, data_digest=digest))
     log.info("compiled in %.1f s (chunk %.1f s, eval %.1f s)", t_chunk + t_eval, t_chunk, t_eval)
     log.info(
         "devices: training %s, evaluation %s of %d %s; %d runs in one program",

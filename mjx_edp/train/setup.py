@@ -4,6 +4,7 @@ evaluation sampler, and the on-device dataset (checked against the env)."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
 from pathlib import Path
@@ -95,6 +96,18 @@ def load_dataset(cfg: RunConfig, obs_dim: int, act_dim: int):
     transitions = ds.prepare_for_training(transitions)
     log.info("dataset %s: %d transitions", source, transitions.obs.shape[0])
     return transitions, label
+
+
+def data_digest(transitions) -> str:
+    """A short content hash of the training transitions (before reward scaling): a run records it
+    per session, so that resuming on another sample of the same recipe (regenerated on a CPU of
+    another instruction set, docs/datasets.md's *Samples and CPUs*) is refused, not mixed in."""
+    h = hashlib.blake2b(digest_size=8)
+    for x in (transitions.obs, transitions.action, transitions.reward, transitions.next_obs):
+        a = np.ascontiguousarray(x)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.data)
+    return h.hexdigest()
 
 
 def scale_rewards(transitions, agent_config, cfg: RunConfig):
