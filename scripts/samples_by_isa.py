@@ -5,8 +5,9 @@
 
 Generates DATASET (MuJoCo C physics, the behaviour policy on the CPU, the default seed and
 size, or N transitions) once per instruction set, each in a fresh process with
-`XLA_FLAGS=--xla_cpu_max_isa=ISA` (`native`: no cap) and its own temporary cache, and prints what tells the samples apart
-(`report.sample_id`: transitions, episodes, behaviour score) beside docs/datasets.md's row.
+`XLA_FLAGS=--xla_cpu_max_isa=ISA` (`native`: no cap) and its own temporary cache, and prints
+what tells the samples apart (`report.sample_id`: transitions, episodes, behaviour score) beside
+docs/datasets.md's row.
 The recipe is deterministic for one instruction set; the policy's last-bit differences between
 instruction sets (FMA, vector width) grow, in chaotic episodes, into another sample.
 """

@@ -42,7 +42,7 @@ from mjx_edp.train import rundir, runinfo
 from mjx_edp.train.config import ConfigError, RunConfig
 from mjx_edp.train.group import Layout, check_group
 from mjx_edp.train.program import state_sharding
-from mjx_edp.train.record import RunRecord, check_data
+from mjx_edp.train.record import RunRecord
 from mjx_edp.train.setup import (
     agent_record,
     build_agent,
@@ -125,9 +125,7 @@ def train_cells(
         raise ConfigError(f"parallel.{e}") from None
     if not primary:  # the others follow process 0's choice (new run or resume)
         _sync("mjx_edp.train.run_dir")
-    chosen = _choose_run_dirs(cfgs)
-    for c, (d, resuming, _), digest in zip(cfgs, chosen, digests, strict=True):
-        check_data(d, resuming, digest, c.dataset)
+    chosen = _choose_run_dirs(cfgs, digests)
     if primary:
         for c, (d, _, _) in zip(cfgs, chosen, strict=True):
             RunRecord.prepare(c, d, agent_record(c))
@@ -264,12 +262,16 @@ def train_cells(
     return [r.run_dir for r in records]
 
 
-def _choose_run_dirs(cfgs: list[RunConfig]) -> list[tuple[Path, bool, int | None]]:
+def _choose_run_dirs(
+    cfgs: list[RunConfig], digests: list[str]
+) -> list[tuple[Path, bool, int | None]]:
     """(run directory, resuming?, step to resume from) of every cell, checked before any file
-    is written: distinct directories, and one resume step for all."""
+    is written: distinct directories, a resumed run on the data it trained on (`digests`,
+    `setup.data_digest`), and one resume step for all."""
     chosen = []
-    for c in cfgs:
+    for c, digest in zip(cfgs, digests, strict=True):
         path, resuming = rundir.choose(c, agent_record(c))
+        rundir.check_data(path, resuming, digest, c.dataset)
         chosen.append((path, resuming, ck.latest_step(path) if resuming else None))
     paths = [str(p.resolve()) for p, _, _ in chosen]
     if len(set(paths)) < len(paths):

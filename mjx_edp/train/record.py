@@ -15,7 +15,7 @@ import numpy as np
 from mjx_edp.eval import metrics as em
 from mjx_edp.train import rundir, runinfo
 from mjx_edp.train.checkpoint import Checkpointer
-from mjx_edp.train.config import ConfigError, RunConfig
+from mjx_edp.train.config import RunConfig
 from mjx_edp.train.program import TrainState
 from mjx_edp.train.sinks import MetricSink
 
@@ -26,25 +26,6 @@ def write_json(path: Path, obj) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=str))
     tmp.replace(path)
-
-
-def check_data(run_dir: Path, resuming: bool, digest: str, dataset: str | None) -> None:
-    """Refuse to resume a run on other data than its last session trained on (`data_digest` in
-    run_info.json's sessions; runs from before it was recorded are not checked). Before any file
-    of the run is written."""
-    info_path = run_dir / "run_info.json"
-    if not resuming or not info_path.exists():
-        return
-    sessions = json.loads(info_path.read_text()).get("sessions", [])
-    seen = [s["data_digest"] for s in sessions if s.get("data_digest")]
-    if seen and seen[-1] != digest:
-        raise ConfigError(
-            f"{run_dir} was trained on other data than {dataset or 'this dataset'} is here "
-            f"(content digest {seen[-1]}, now {digest}): the file was regenerated as another "
-            "sample (a CPU of another instruction set, docs/datasets.md 'Samples and CPUs') or "
-            "replaced. Resume it with the file it started on, or start a new run (another "
-            "run_dir= or name=)"
-        )
 
 
 @dataclasses.dataclass

@@ -78,3 +78,22 @@ def choose(cfg: RunConfig, agent: dict | None = None) -> tuple[Path, bool]:
                 "pass its values as algo.overrides, or choose another run_dir/name for a new run"
             )
     return path, True
+
+
+def check_data(run_dir: Path, resuming: bool, digest: str, dataset: str | None) -> None:
+    """Refuse to resume a run on other data than its last session trained on (`data_digest` in
+    run_info.json's sessions; runs from before it was recorded are not checked). Before any file
+    of the run is written."""
+    info_path = run_dir / "run_info.json"
+    if not resuming or not info_path.exists():
+        return
+    sessions = json.loads(info_path.read_text()).get("sessions", [])
+    seen = [s["data_digest"] for s in sessions if s.get("data_digest")]
+    if seen and seen[-1] != digest:
+        raise ConfigError(
+            f"{run_dir} was trained on other data than {dataset or 'this dataset'} is here "
+            f"(content digest {seen[-1]}, now {digest}): the file was regenerated as another "
+            "sample (a CPU of another instruction set, docs/datasets.md 'Samples and CPUs') or "
+            "replaced. Resume it with the file it started on, or start a new run (another "
+            "run_dir= or name=)"
+        )
