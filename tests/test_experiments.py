@@ -243,6 +243,8 @@ def test_summary_contents(iql_run):
     assert cost["train_iterations_per_s"] > 0 and cost["compile_s"] > 0 and cost["sessions"] == 2
     assert cost["device_kind"] and cost["device_hours"] > 0 and cost["sessions_estimated"] == 0
     assert [g["revision"] for g in cost["session_git"]] == [out["git"]["revision"]] * 2
+    digests = cost["session_data_digest"]  # both sessions trained on the one generated file
+    assert len(digests) == 2 and digests[0] and digests[0] == digests[1]
     assert out["git"]["revision"] and out["config"]["algo"]["hidden"] == [32, 32]
     assert out["dataset_info"]["transitions"] > 0 and "normalized_score" in out["dataset_info"]
     # the agent's resolved settings, as the run recorded them: the IQL locomotion preset's

@@ -5,8 +5,8 @@ evaluation protocol, per-seed evaluation curves (training cells) or per-checkpoi
 (evaluation cells), RAT and OMS per seed (`mjx_edp.eval.metrics`), the sampler settings, the
 behaviour data's own score, and the cost (it/s, wall and compile time, device, device-hours) with
 the git revisions (`git`: the code that wrote the summary, and evaluated an evaluation cell;
-`cost.session_git`: the code of each training session). Run directories (checkpoints) stay out
-of git; these files go in.
+`cost.session_git`, `cost.session_data_digest`: the code and data of each training session).
+Run directories (checkpoints) stay out of git; these files go in.
 """
 
 from __future__ import annotations
@@ -155,6 +155,9 @@ def train_cost(run_dir: Path, deferred: dict | None = None) -> dict[str, Any]:
         "sessions": len(sessions),
         # the code each session trained with (None: a session of before 2026-12-15)
         "session_git": [s.get("git") for s in sessions],
+        # the data each session trained on (`setup.data_digest`; None: a session older than the digest), so a
+        # reader can tell that a resumed run saw one sample throughout
+        "session_data_digest": [s.get("data_digest") for s in sessions],
         # sessions killed before they recorded any time: theirs is estimated from metrics.jsonl
         "sessions_estimated": sum("run_s" not in s for s in sessions),
         **_device_cost(device, run_share + compile_share),
