@@ -155,8 +155,8 @@ def train_cost(run_dir: Path, deferred: dict | None = None) -> dict[str, Any]:
         "sessions": len(sessions),
         # the code each session trained with (None: a session of before 2026-12-15)
         "session_git": [s.get("git") for s in sessions],
-        # the data each session trained on (`setup.data_digest`; None: a session older than the digest), so a
-        # reader can tell that a resumed run saw one sample throughout
+        # the data each session trained on (`setup.data_digest`; None: a session older than
+        # the digest), so a reader can tell that a resumed run saw one sample throughout
         "session_data_digest": [s.get("data_digest") for s in sessions],
         # sessions killed before they recorded any time: theirs is estimated from metrics.jsonl
         "sessions_estimated": sum("run_s" not in s for s in sessions),
