@@ -61,7 +61,8 @@ def test_evaluator_masks_finished_episodes_and_guards_nan():
     evaluate = jax.jit(make_evaluator(env, act, None, episodes=32, record_xy=True))
     out = jax.device_get(evaluate({}, jax.random.PRNGKey(0)))
     ids = out["goal"][:, 0].astype(int)
-    assert {3, 4, 5} <= set(ids.tolist()) and seen == [(32, 2)]
+    # The policy is vmapped over the episodes, each with its own key: it sees one at a time.
+    assert {3, 4, 5} <= set(ids.tolist()) and seen == [(1, 2)]
     lengths = np.minimum(ids + 2, env.episode_length)
     lengths[ids == 3] = 2  # blew up on its 2nd step
     np.testing.assert_array_equal(out["lengths"], lengths)
@@ -74,6 +75,32 @@ def test_evaluator_masks_finished_episodes_and_guards_nan():
     ok = ids != 3
     np.testing.assert_array_equal(out["xy"][ok, -1, 0], lengths[ok])
     np.testing.assert_array_equal(out["xy"][ids == 3, -1, 0], 1)  # frozen before the NaN step
+
+
+def test_compacted_rollout_gives_the_same_episodes():
+    """Stages of shrinking batches (32 -> 16 -> 8 -> 4 episodes) give every episode the same
+    actions, returns, lengths and path as one batch of 32: each draws its own random stream."""
+    from mjx_edp.eval.evaluator import stage_sizes
+
+    assert stage_sizes(32, 4) == [32, 16, 8, 4] and stage_sizes(100, 25) == [100, 50, 25]
+    assert stage_sizes(300, 25) == [300, 150, 75, 50, 25] and stage_sizes(20, 25) == [20]
+
+    def act(state, obs, key, sampling):  # a random action: reward 1 + u per live step
+        return jax.random.uniform(key, (obs.shape[0], 1)) + 0.0 * obs[:, :1]
+
+    env, key = CountingEnv(), jax.random.split(jax.random.PRNGKey(3), 2)
+    outs = [
+        jax.device_get(
+            jax.jit(jax.vmap(make_evaluator(env, act, None, 32, True, block, compact=compact)))(
+                {}, key
+            )
+        )
+        for block, compact in ((4, True), (4, False), (None, True))
+    ]
+    assert len(set(outs[0]["lengths"].ravel().tolist())) > 3  # short and long episodes
+    for other in outs[1:]:
+        for k in ("returns", "lengths", "blown_up", "xy", "goal"):
+            np.testing.assert_allclose(outs[0][k], other[k], rtol=1e-6, err_msg=k)
 
 
 class FlippingEnv(CountingEnv):

@@ -160,6 +160,7 @@ def evaluate_runs(
             record_xy,
             policy_block=cfg.eval.policy_block,
             mesh=mesh,
+            compact=cfg.eval.compact,
         )
         states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
         t = time.perf_counter()

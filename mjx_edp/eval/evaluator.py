@@ -2,7 +2,7 @@
 
 `make_evaluator(env, act_fn, sampling, episodes)` returns a pure `evaluate(agent_state, key)`:
 all `episodes` start from fresh random resets and roll out together, up to the env's full
-episode length, in one `lax.while_loop` that stops once every episode has ended; an episode that
+episode length, in `lax.while_loop`s that stop once every episode has ended; an episode that
 terminated, timed out or blew up is masked (its reward no longer counts, its state is frozen, the
 policy sees zeros). The caller
 `vmap`s it over seeds or over stacked checkpoints. Actions come from `act_fn(state, obs, key,
@@ -12,6 +12,14 @@ sampling)`: for EDP that is the DPM-Solver (15 NFE) with energy-based selection 
 `policy_block`: the policy is applied to blocks of that many episodes in turn (`lax.map`) instead
 of all at once. On CPU this keeps EAS's candidates x episodes rows in cache (25 episodes x 50
 candidates: ~27% faster per step than 500 at once, measured); on accelerators leave it None.
+
+Compaction (with policy blocks, on one device): the rollout runs in stages of shrinking batches
+(e.g. 100 -> 50 -> 25 episodes, whole blocks each); once no more episodes are alive than the next
+stage holds, the live ones are gathered into it and the ended ones are set aside. On CPU the
+policy's cost is linear in the batch, and a batch of mostly ended episodes was paying for the
+longest one (a hopper at 100k steps: mean length 204 of a 1000-step loop). Every episode draws its
+own random stream (`fold_in(episode key, t)`, vmapped per episode), so which batch it runs in does
+not change its actions: with or without compaction, and on 1 or N devices, the same episodes.
 
 NaN guard: a step whose observation or reward is not finite (a simulator blow-up) ends that
 episode; its reward is dropped and it is counted in `blown_up`.
@@ -51,33 +59,57 @@ def _select(mask: jax.Array, new, old):
     return jax.tree.map(pick, new, old)
 
 
-def _blocked(
-    act_fn: Callable, sampling, episodes: int, block: int | None, shards: int = 1, constrain=None
-) -> Callable:
-    if block is None or block >= episodes:
-        return lambda state, obs, key: act_fn(state, obs, key, sampling)
-    n_blocks = -(-episodes // block)
-    pad = n_blocks * block - episodes
+def _per_episode(act_fn: Callable, sampling) -> Callable:
+    """`policy(state, obs, keys)`: `act_fn` on each observation with its own key, batched by
+    vmap, so that an episode's actions do not depend on the batch it is in."""
+
+    def policy(state, obs, keys):
+        one = lambda o, k: act_fn(state, o[None], k, sampling)[0]  # noqa: E731
+        return jax.vmap(one)(obs, keys)
+
+    return policy
+
+
+def _blocked(policy: Callable, n: int, block: int | None, shards: int = 1, constrain=None):
+    """`policy` over `n` episodes applied `block` episodes at a time (`lax.map`)."""
+    if block is None or block >= n:
+        return policy
+    n_blocks = -(-n // block)
+    pad = n_blocks * block - n
     if n_blocks % shards:
         shards = 1  # blocks not divisible over the devices: one sequence (XLA may regather)
 
-    def policy(state, obs, key):
-        padded = jnp.concatenate([obs, jnp.zeros((pad,) + obs.shape[1:], obs.dtype)])
-        blocks = padded.reshape((n_blocks, block) + obs.shape[1:])
-        keys = jax.random.split(key, n_blocks)
-        one = lambda x: act_fn(state, x[0], x[1], sampling)  # noqa: E731
-        if shards == 1:
-            a = jax.lax.map(one, (blocks, keys))
-        else:
-            # Split over the devices: each runs its own run of consecutive blocks in turn, with
-            # the same keys per block as above, so the actions are the same.
-            local = n_blocks // shards
-            blocks = constrain(blocks.reshape((shards, local) + blocks.shape[1:]))
-            keys = keys.reshape((shards, local) + keys.shape[1:])
-            a = jax.vmap(lambda b, k: jax.lax.map(one, (b, k)))(blocks, keys)
-        return a.reshape((n_blocks * block,) + a.shape[-1:])[:episodes]
+    def blocked(state, obs, keys):
+        def split(x):
+            x = jnp.concatenate([x, jnp.repeat(x[:1], pad, 0)])  # padding rows: discarded
+            return x.reshape((n_blocks, block) + x.shape[1:])
 
-    return policy
+        blocks = (split(obs), split(keys))
+        one = lambda b: policy(state, *b)  # noqa: E731
+        if shards == 1:
+            a = jax.lax.map(one, blocks)
+        else:
+            # Split over the devices: each runs its own run of consecutive blocks in turn.
+            local = n_blocks // shards
+            blocks = jax.tree.map(lambda x: x.reshape((shards, local) + x.shape[1:]), blocks)
+            blocks = (constrain(blocks[0]), blocks[1])
+            a = jax.vmap(lambda b: jax.lax.map(one, b))(blocks)
+        return a.reshape((n_blocks * block,) + a.shape[-1:])[:n]
+
+    return blocked
+
+
+def stage_sizes(episodes: int, block: int | None) -> list[int]:
+    """Batch sizes of the compacted rollout: halving, in whole blocks, down to one block."""
+    sizes = [episodes]
+    if block is None or block >= episodes:
+        return sizes
+    while sizes[-1] > block:
+        nxt = max(block, -(-sizes[-1] // (2 * block)) * block)
+        if nxt >= sizes[-1]:
+            break
+        sizes.append(nxt)
+    return sizes
 
 
 def make_evaluator(
@@ -88,6 +120,7 @@ def make_evaluator(
     record_xy: bool = False,
     policy_block: int | None = None,
     mesh: jax.sharding.Mesh | None = None,
+    compact: bool = True,
 ) -> Callable:
     """`evaluate(agent_state, key) -> dict` of per-episode arrays (see module doc)."""
     horizon = int(env.episode_length)
@@ -104,53 +137,88 @@ def make_evaluator(
         reset, step = per_device(reset), per_device(step)
     else:
         constrain = lambda tree: tree  # noqa: E731
-    policy = _blocked(act_fn, sampling, episodes, policy_block, shards, constrain)
+    compact = compact and shards == 1  # gathering episodes across devices: not done
+    sizes = stage_sizes(episodes, policy_block) if compact else [episodes]
+    per_episode = _per_episode(act_fn, sampling)
+    policies = {n: _blocked(per_episode, n, policy_block, shards, constrain) for n in sizes}
 
     def evaluate(agent_state, key: jax.Array) -> dict[str, jax.Array]:
         k_reset, k_act = jax.random.split(key)
         state = reset(jax.random.split(k_reset, episodes))
-        zeros = jnp.zeros((episodes,), jnp.float32)
-        xy0 = jnp.zeros((horizon, episodes, 2), jnp.float32) if record_xy else None
-        alive0 = jnp.ones((episodes,), bool)
         flips = "upside_down" in state.metrics
-        flip0 = state.metrics["upside_down"] > 0 if flips else None
-        carry0 = (jnp.zeros((), jnp.int32), state, zeros, alive0, zeros, ~alive0, xy0, flip0)
+        zeros = jnp.zeros((episodes,), jnp.float32)
+        alive0 = jnp.ones((episodes,), bool)
+        # One batch of episodes: (env state, return, alive, length, blown up, flipped, episode id,
+        # episode key); ended episodes are frozen in it (their reward no longer counts).
+        batch = (
+            state,
+            zeros,
+            alive0,
+            zeros,
+            ~alive0,
+            state.metrics["upside_down"] > 0 if flips else ~alive0,
+            jnp.arange(episodes),
+            jax.random.split(k_act, episodes),
+        )
+        xy = jnp.zeros((horizon, episodes, 2), jnp.float32) if record_xy else None
+        out = {"returns": zeros, "lengths": zeros, "blown_up": ~alive0, "flipped": ~alive0}
+        last = jnp.zeros((episodes, 2), jnp.float32)
+        t = jnp.zeros((), jnp.int32)
 
-        def cond(carry):
-            t, alive = carry[0], carry[3]
-            return (t < horizon) & jnp.any(alive)
+        def body_for(policy):
+            def body(carry):
+                t, (s, ret, alive, length, blown, flip, idx, keys), xy = carry
+                obs = jnp.where(alive[:, None], s.obs, 0.0)
+                step_keys = jax.vmap(jax.random.fold_in, (0, None))(keys, t)
+                a = policy(agent_state, obs, step_keys)
+                a = jnp.where(alive[:, None], jnp.clip(a, -1.0, 1.0), 0.0)
+                ns = step(s, a)
+                finite = jnp.isfinite(ns.obs).all(-1) & jnp.isfinite(ns.reward)
+                ret = ret + jnp.where(alive & finite, ns.reward, 0.0)
+                length = length + alive
+                blown = blown | (alive & ~finite)
+                ended = (ns.done > 0) | (ns.truncation > 0) | ~finite
+                if flips:
+                    flip = flip | (alive & finite & (ns.metrics["upside_down"] > 0))
+                s = _select(alive & finite, ns, s)
+                if record_xy:
+                    xy = xy.at[t, idx].set(s.data.qpos[:, :2].astype(jnp.float32))
+                batch = (s, ret, alive & ~ended, length, blown, flip, idx, keys)
+                return t + 1, batch, xy
 
-        def body(carry):
-            t, s, ret, alive, length, blown, xy, flip = carry
-            obs = jnp.where(alive[:, None], s.obs, 0.0)
-            a = policy(agent_state, obs, jax.random.fold_in(k_act, t))
-            a = jnp.where(alive[:, None], jnp.clip(a, -1.0, 1.0), 0.0)
-            ns = step(s, a)
-            finite = jnp.isfinite(ns.obs).all(-1) & jnp.isfinite(ns.reward)
-            ret = ret + jnp.where(alive & finite, ns.reward, 0.0)
-            length = length + alive
-            blown = blown | (alive & ~finite)
-            ended = (ns.done > 0) | (ns.truncation > 0) | ~finite
-            if flips:
-                flip = flip | (alive & finite & (ns.metrics["upside_down"] > 0))
-            s = _select(alive & finite, ns, s)
+            return body
+
+        for i, n in enumerate(sizes):
+            # Run this stage while more episodes are alive than the next, smaller one holds (the
+            # last: while any is). A while loop, not a fixed-length scan: falling hoppers and
+            # ant-maze goal hits do not pay for the rest of the horizon.
+            room = sizes[i + 1] if i + 1 < len(sizes) else 0
+            cond = lambda c, room=room: (c[0] < horizon) & (c[1][2].sum() > room)  # noqa: E731
+            t, batch, xy = jax.lax.while_loop(cond, body_for(policies[n]), (t, batch, xy))
+            s, ret, alive, length, blown, flip, idx, keys = batch
+            out = {
+                "returns": out["returns"].at[idx].set(ret),
+                "lengths": out["lengths"].at[idx].set(length),
+                "blown_up": out["blown_up"].at[idx].set(blown),
+                "flipped": out["flipped"].at[idx].set(flip),
+            }
             if record_xy:
-                xy = xy.at[t].set(s.data.qpos[:, :2].astype(jnp.float32))
-            return (t + 1, s, ret, alive & ~ended, length, blown, xy, flip)
+                last = last.at[idx].set(s.data.qpos[:, :2].astype(jnp.float32))
+            if room:
+                keep = jnp.argsort(~alive, stable=True)[:room]  # the live ones first
+                batch = jax.tree.map(lambda x, keep=keep: x[keep], batch)
 
-        # A while loop, not a fixed-length scan: it stops once every episode has ended, so
-        # falling hoppers and ant-maze goal hits do not pay for the rest of the horizon.
-        t, s, ret, alive, length, blown, xy, flip = jax.lax.while_loop(cond, body, carry0)
-        result = {"returns": ret, "lengths": length, "blown_up": blown}
+        result = {k: out[k] for k in ("returns", "lengths", "blown_up")}
         if "goal" in state.info:
             result["goal"] = state.info["goal"]
-            result["success"] = ret > 0
+            result["success"] = result["returns"] > 0
         if flips:
-            result["flipped"] = flip
+            result["flipped"] = out["flipped"]
         if record_xy:
-            # Steps after the loop stopped repeat the final position (episodes are frozen).
-            last = s.data.qpos[:, :2].astype(jnp.float32)
-            xy = jnp.where((jnp.arange(horizon) < t)[:, None, None], xy, last[None])
+            # Steps after an episode ended repeat its final position (ended episodes are frozen).
+            ended_by = jnp.minimum(out["lengths"].astype(jnp.int32), t)
+            after = jnp.arange(horizon)[:, None] >= ended_by[None, :]
+            xy = jnp.where(after[:, :, None], last[None], xy)
             result["xy"] = jnp.swapaxes(xy, 0, 1)  # (episodes, T, 2)
         return result
 

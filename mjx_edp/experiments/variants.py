@@ -104,7 +104,13 @@ def evaluate_with_sampling(
     n = int(keys.shape[0])
     mesh = parallel.make_mesh(n, episodes)
     evaluate = make_evaluator(
-        env, agent.act, sampling, episodes, policy_block=cfg.eval.policy_block, mesh=mesh
+        env,
+        agent.act,
+        sampling,
+        episodes,
+        policy_block=cfg.eval.policy_block,
+        mesh=mesh,
+        compact=cfg.eval.compact,
     )
     states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
     t = time.perf_counter()

@@ -59,6 +59,9 @@ class EvalSection:
     backend: str = "auto"  # "auto" | "mjx" | "c"
     at_start: bool = False  # also evaluate the untrained policy at step 0
     policy_block: int | None = None  # episodes per policy call; None -> 25 on CPU, all on GPU
+    # With policy blocks: roll out in stages of shrinking batches that set ended episodes aside
+    # (`evaluator.make_evaluator`; the same episodes, ~3x faster on CPU for a half-trained hopper)
+    compact: bool = True
     # Skip the loop's evaluations and only keep their checkpoints, to evaluate them all at once
     # afterwards in one batched program (`eval.batch`; the experiments runner does this, with
     # the same keys, so the same scores): fewer, larger programs for a GPU, where the loop's
@@ -245,6 +248,7 @@ class RunConfig:
         d["train"].pop("keep_checkpoints")  # what is kept on disk, not what is trained
         d["eval"].pop("backend")  # how evaluation runs (C on CPU, MJX on GPU), not what it is
         d["eval"].pop("policy_block")
+        d["eval"].pop("compact")  # how the episodes are batched, not which ones
         d["eval"].pop("deferred")  # when the checkpoints are evaluated, not how
         for key in ("run_dir", "runs_root", "name", "progress", "parallel"):
             d.pop(key)

@@ -158,6 +158,7 @@ def train_cells(
         cfg.eval.episodes,
         policy_block=cfg.eval.policy_block,
         mesh=eval_mesh,
+        compact=cfg.eval.compact,
     )
     jit_chunk = jax.jit(
         train_chunk, in_shardings=(ts_sharding, whole), out_shardings=(ts_sharding, whole)
