@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU benchmark set, as run on one H100/H200 (results under ${OUT:-benchmarks/results}).
-#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|batching|determinism|cache|quick|all]
+#   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|batching|determinism|cache|compaction|quick|all]
 # `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
 # on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
 # `gen` is the 1M-transition generation benchmark plus grouped training (3 datasets x 3 seeds in
@@ -75,4 +75,11 @@ if [ "$PART" = cache ] || [ "$PART" = all ]; then
   run compile_cache_gpu_walker2d 450 benchmarks/compile_cache.py --env walker2d --programs 2 \
     --checkpoints 10 --seeds 3 --episodes 100 --horizon 1000 \
     --out "$OUT/compile_cache_gpu_walker2d.json"
+fi
+# Evaluation compaction on a GPU (on by default only where policy blocks are used, the CPU):
+# 1000 episodes of drawn lengths (Exp(200) in a 1000-step loop) in blocks of 250, one batch vs
+# stages of 1000 -> 500 -> 250 (not yet run on a GPU).
+if [ "$PART" = compaction ] || [ "$PART" = all ]; then
+  run eval_compaction_gpu 300 benchmarks/eval_compaction.py --episodes 1000 --policy-block 250 \
+    --out "$OUT/eval_compaction_gpu.json"
 fi
