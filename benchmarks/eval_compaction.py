@@ -118,12 +118,42 @@ def main(argv=None):
     args = parse_args(argv)
     on_cpu = jax.default_backend() == "cpu"
     device = f"{jax.devices()[0].device_kind} ({jax.default_backend()}, {os.cpu_count()} cores)"
-    if args.run:
-        result = on_run(args, device)
-        if args.out:
-            with open(args.out, "w") as f:
-                json.dump(result, f, indent=2)
-        return result
+    result = on_run(args, device) if args.run else synthetic(args, device, on_cpu)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(result, f, indent=2)
+    return result
+
+
+def policy_step(agent, state, sampling, obs_dim: int, block: int, calls: int = 20) -> dict:
+    """One block's policy call with one key for the block (the evaluator before per-episode
+    streams) and vmapped with a key per episode (now), alternated: seconds per call each."""
+    from mjx_edp.eval.evaluator import _per_episode
+
+    obs = jax.random.normal(jax.random.PRNGKey(2), (block, obs_dim))
+    keys = jax.random.split(jax.random.PRNGKey(3), block)
+    ways = {
+        "one_key": jax.jit(lambda s, o, k: agent.act(s, o, k[0], sampling)),
+        "per_episode": jax.jit(_per_episode(agent.act, sampling)),
+    }
+    best = {}
+    for fn in ways.values():
+        jax.block_until_ready(fn(state, obs, keys))  # compile
+    for _ in range(calls):
+        for name, fn in ways.items():
+            t = time.perf_counter()
+            jax.block_until_ready(fn(state, obs, keys))
+            best[name] = min(best.get(name, np.inf), time.perf_counter() - t)
+    ratio = best["one_key"] / best["per_episode"]
+    print(
+        f"policy call on {block} episodes: one key {best['one_key'] * 1e3:.1f} ms, a key per "
+        f"episode {best['per_episode'] * 1e3:.1f} ms (ratio {ratio:.2f}; best of {calls})"
+    )
+    return dict(seconds=best, ratio_one_key_over_per_episode=ratio)
+
+
+def synthetic(args, device: str, on_cpu: bool) -> dict:
+    """Both ways on episodes of drawn lengths (module doc)."""
     args.episodes = args.episodes or 100
     block = args.policy_block or (25 if on_cpu else args.episodes)
     base = make(
@@ -174,7 +204,7 @@ def main(argv=None):
         f"compacted / one batch: {ratio:.2f}x faster; episode lengths mean {lengths.mean():.0f}, "
         f"max {lengths.max():.0f}; same episodes: {same}"
     )
-    result = dict(
+    return dict(
         device=device,
         env=args.env,
         episodes=args.episodes,
@@ -188,11 +218,8 @@ def main(argv=None):
         ways=rows,
         speedup=ratio,
         same_episodes=same,
+        policy_step=policy_step(agent, state, sampling, base.observation_size, block),
     )
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=2)
-    return result
 
 
 if __name__ == "__main__":

@@ -85,19 +85,23 @@ def test_compacted_rollout_gives_the_same_episodes():
     assert stage_sizes(32, 4) == [32, 16, 8, 4] and stage_sizes(100, 25) == [100, 50, 25]
     assert stage_sizes(300, 25) == [300, 150, 75, 50, 25] and stage_sizes(20, 25) == [20]
 
+    rows = []  # episode slots the policy ran on, counted at run time
+
     def act(state, obs, key, sampling):  # a random action: reward 1 + u per live step
+        jax.debug.callback(lambda o: rows.append(len(o)), obs)
         return jax.random.uniform(key, (obs.shape[0], 1)) + 0.0 * obs[:, :1]
 
     env, key = CountingEnv(), jax.random.split(jax.random.PRNGKey(3), 2)
-    outs = [
-        jax.device_get(
-            jax.jit(jax.vmap(make_evaluator(env, act, None, 32, True, block, compact=compact)))(
-                {}, key
-            )
+    outs, cost = [], []
+    for block, compact in ((4, True), (4, False), (None, True)):
+        rows.clear()
+        evaluate = jax.jit(
+            jax.vmap(make_evaluator(env, act, None, 32, True, block, compact=compact))
         )
-        for block, compact in ((4, True), (4, False), (None, True))
-    ]
+        outs.append(jax.device_get(evaluate({}, key)))
+        cost.append(sum(rows))
     assert len(set(outs[0]["lengths"].ravel().tolist())) > 3  # short and long episodes
+    assert cost[0] < cost[1] == cost[2]  # the stages set ended episodes aside
     for other in outs[1:]:
         for k in ("returns", "lengths", "blown_up", "xy", "goal"):
             np.testing.assert_allclose(outs[0][k], other[k], rtol=1e-6, err_msg=k)

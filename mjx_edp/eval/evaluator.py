@@ -196,12 +196,8 @@ def make_evaluator(
             cond = lambda c, room=room: (c[0] < horizon) & (c[1][2].sum() > room)  # noqa: E731
             t, batch, xy = jax.lax.while_loop(cond, body_for(policies[n]), (t, batch, xy))
             s, ret, alive, length, blown, flip, idx, keys = batch
-            out = {
-                "returns": out["returns"].at[idx].set(ret),
-                "lengths": out["lengths"].at[idx].set(length),
-                "blown_up": out["blown_up"].at[idx].set(blown),
-                "flipped": out["flipped"].at[idx].set(flip),
-            }
+            done = {"returns": ret, "lengths": length, "blown_up": blown, "flipped": flip}
+            out = jax.tree.map(lambda o, v, idx=idx: o.at[idx].set(v), out, done)
             if record_xy:
                 last = last.at[idx].set(s.data.qpos[:, :2].astype(jnp.float32))
             if room:

@@ -60,7 +60,7 @@ class EvalSection:
     at_start: bool = False  # also evaluate the untrained policy at step 0
     policy_block: int | None = None  # episodes per policy call; None -> 25 on CPU, all on GPU
     # With policy blocks: roll out in stages of shrinking batches that set ended episodes aside
-    # (`evaluator.make_evaluator`; the same episodes, ~3x faster on CPU for a half-trained hopper)
+    # (`evaluator.make_evaluator`; the same episodes, 2-3x faster on CPU for a half-trained hopper)
     compact: bool = True
     # Skip the loop's evaluations and only keep their checkpoints, to evaluate them all at once
     # afterwards in one batched program (`eval.batch`; the experiments runner does this, with
