@@ -1,6 +1,7 @@
 """Evaluation with and without compaction (`mjx_edp.eval.evaluator`), side by side in one run:
 the same episodes, once in one batch that steps until the longest has ended, once in stages of
-shrinking batches that set the ended episodes aside.
+shrinking batches that set the ended episodes aside (synthetic mode: also once with the stages
+stopped at one whole policy block, as before the sub-block stages).
 
     python benchmarks/eval_compaction.py --out benchmarks/results/eval_compaction_cpu.json
     python benchmarks/eval_compaction.py --episodes 100 --horizon 1000 --mean-length 200
@@ -11,7 +12,7 @@ What a mediocre policy costs: each episode's length is drawn at reset, exponenti
 mean of 204 steps in a 1000-step loop; the env's own termination is off), so that a freshly
 initialised policy - whose cost per step is a trained one's - gives the episode lengths of a
 half-trained one. Policy: EDP-TD3 at the paper's size (3 x 256), EAS-50 over the 15-step
-DPM-Solver; physics: MuJoCo C on CPU, MJX on a GPU. Both ways return the same episodes (checked
+DPM-Solver; physics: MuJoCo C on CPU, MJX on a GPU. All ways return the same episodes (checked
 here). Env-steps count live steps only; compile time is reported apart.
 
 `--run DIR` instead evaluates a training run's checkpoint (`--step`, default its last), all its
@@ -153,7 +154,7 @@ def policy_step(agent, state, sampling, obs_dim: int, block: int, calls: int = 2
 
 
 def synthetic(args, device: str, on_cpu: bool) -> dict:
-    """Both ways on episodes of drawn lengths (module doc)."""
+    """The ways side by side on episodes of drawn lengths (module doc)."""
     args.episodes = args.episodes or 100
     block = args.policy_block or (25 if on_cpu else args.episodes)
     base = make(
@@ -173,9 +174,11 @@ def synthetic(args, device: str, on_cpu: bool) -> dict:
     )
 
     rows, outs = {}, {}
-    for name, compact in (("one_batch", False), ("compacted", True)):
+    whole = stage_sizes(args.episodes, block, smallest=block)  # before the sub-block stages
+    ways = (("one_batch", False, None), ("whole_blocks", True, whole), ("compacted", True, sizes))
+    for name, compact, stages in ways:
         evaluate = make_evaluator(
-            env, agent.act, sampling, args.episodes, False, block, None, compact
+            env, agent.act, sampling, args.episodes, False, block, None, compact, stages
         )
         t = time.perf_counter()
         fn = jax.jit(evaluate).lower(state, jax.random.PRNGKey(0)).compile()
@@ -192,17 +195,21 @@ def synthetic(args, device: str, on_cpu: bool) -> dict:
             seconds=best, env_steps=steps, env_steps_per_s=steps / best, compile_s=compile_s
         )
         print(
-            f"{name:10s}: {steps:8.0f} live env-steps in {best:7.2f} s = {steps / best:8.1f} "
+            f"{name:12s}: {steps:8.0f} live env-steps in {best:7.2f} s = {steps / best:8.1f} "
             f"env-steps/s (compile {compile_s:.1f} s)"
         )
     lengths = outs["one_batch"]["lengths"]
-    same = bool(np.array_equal(lengths, outs["compacted"]["lengths"])) and bool(
-        np.allclose(outs["one_batch"]["returns"], outs["compacted"]["returns"], rtol=1e-5)
+    same = all(
+        np.array_equal(lengths, o["lengths"])
+        and np.allclose(outs["one_batch"]["returns"], o["returns"], rtol=1e-5)
+        for o in outs.values()
     )
     ratio = rows["one_batch"]["seconds"] / rows["compacted"]["seconds"]
+    sub = rows["whole_blocks"]["seconds"] / rows["compacted"]["seconds"]
     print(
-        f"compacted / one batch: {ratio:.2f}x faster; episode lengths mean {lengths.mean():.0f}, "
-        f"max {lengths.max():.0f}; same episodes: {same}"
+        f"compacted / one batch: {ratio:.2f}x faster ({sub:.2f}x over stages of whole blocks "
+        f"{whole}); episode lengths mean {lengths.mean():.0f}, max {lengths.max():.0f}; "
+        f"same episodes: {bool(same)}"
     )
     return dict(
         device=device,
@@ -214,10 +221,12 @@ def synthetic(args, device: str, on_cpu: bool) -> dict:
         lengths_max=float(lengths.max()),
         policy_block=block,
         stages=sizes,
+        stages_whole_blocks=whole,
         jax=jax.__version__,
         ways=rows,
         speedup=ratio,
-        same_episodes=same,
+        speedup_over_whole_blocks=sub,
+        same_episodes=bool(same),
         policy_step=policy_step(agent, state, sampling, base.observation_size, block),
     )
 

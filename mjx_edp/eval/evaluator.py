@@ -14,9 +14,9 @@ of all at once. On CPU this keeps EAS's candidates x episodes rows in cache (25 
 candidates: ~27% faster per step than 500 at once, measured); on accelerators leave it None.
 
 Compaction (with policy blocks, on one device): the rollout runs in stages of shrinking batches
-(e.g. 100 -> 50 -> 25 episodes, whole blocks each); once no more episodes are alive than the next
-stage holds, the live ones are gathered into it and the ended ones are set aside. On CPU the
-policy's cost is linear in the batch, and a batch of mostly ended episodes was paying for the
+(e.g. 100 -> 50 -> 25 episodes in whole blocks, then 13 -> 7 within one); once no more episodes
+are alive than the next stage holds, the live ones are gathered into it and the ended ones are
+set aside. On CPU the policy's cost is linear in the batch, and a batch of mostly ended episodes was paying for the
 longest one (a hopper at 100k steps: mean length 204 of a 1000-step loop). Every episode draws its
 own random stream (`fold_in(episode key, t)`, vmapped per episode), so which batch it runs in does
 not change its actions: with or without compaction, and on 1 or N devices, the same episodes.
@@ -99,8 +99,10 @@ def _blocked(policy: Callable, n: int, block: int | None, shards: int = 1, const
     return blocked
 
 
-def stage_sizes(episodes: int, block: int | None) -> list[int]:
-    """Batch sizes of the compacted rollout: halving, in whole blocks, down to one block."""
+def stage_sizes(episodes: int, block: int | None, smallest: int | None = None) -> list[int]:
+    """Batch sizes of the compacted rollout: halving, in whole blocks, down to one block; then
+    halving within a block while a stage keeps at least `smallest` episodes (default a quarter
+    block: the last few long episodes run in a batch their size, not in a block of 25)."""
     sizes = [episodes]
     if block is None or block >= episodes:
         return sizes
@@ -109,6 +111,9 @@ def stage_sizes(episodes: int, block: int | None) -> list[int]:
         if nxt >= sizes[-1]:
             break
         sizes.append(nxt)
+    smallest = max(1, block // 4) if smallest is None else smallest
+    while sizes[-1] > 1 and -(-sizes[-1] // 2) >= smallest:
+        sizes.append(-(-sizes[-1] // 2))
     return sizes
 
 
@@ -121,8 +126,10 @@ def make_evaluator(
     policy_block: int | None = None,
     mesh: jax.sharding.Mesh | None = None,
     compact: bool = True,
+    stages: list[int] | None = None,
 ) -> Callable:
-    """`evaluate(agent_state, key) -> dict` of per-episode arrays (see module doc)."""
+    """`evaluate(agent_state, key) -> dict` of per-episode arrays (see module doc). `stages`
+    overrides the compacted batch sizes (`stage_sizes`'; the first must be `episodes`)."""
     horizon = int(env.episode_length)
     reset = jax.vmap(env.reset)
     step = jax.vmap(env.step)
@@ -138,7 +145,9 @@ def make_evaluator(
     else:
         constrain = lambda tree: tree  # noqa: E731
     compact = compact and shards == 1  # gathering episodes across devices: not done
-    sizes = stage_sizes(episodes, policy_block) if compact else [episodes]
+    sizes = (stages or stage_sizes(episodes, policy_block)) if compact else [episodes]
+    if sizes[0] != episodes or any(b >= a for a, b in zip(sizes[:-1], sizes[1:], strict=True)):
+        raise ValueError(f"stages {sizes}: must start at {episodes} episodes and shrink")
     per_episode = _per_episode(act_fn, sampling)
     policies = {n: _blocked(per_episode, n, policy_block, shards, constrain) for n in sizes}
 
