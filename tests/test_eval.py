@@ -78,11 +78,11 @@ def test_evaluator_masks_finished_episodes_and_guards_nan():
 
 
 def test_compacted_rollout_gives_the_same_episodes():
-    """Stages of shrinking batches (32 -> 16 -> 8 -> 4 -> 2 -> 1 episodes) give every episode the same
+    """Stages of shrinking batches (32 -> 16 -> 8 -> 4 -> 2 episodes) give every episode the same
     actions, returns, lengths and path as one batch of 32: each draws its own random stream."""
     from mjx_edp.eval.evaluator import stage_sizes
 
-    assert stage_sizes(32, 4) == [32, 16, 8, 4, 2, 1]
+    assert stage_sizes(32, 4) == [32, 16, 8, 4, 2] and stage_sizes(8, 2) == [8, 4, 2]
     assert stage_sizes(100, 25) == [100, 50, 25, 13, 7] and stage_sizes(20, 25) == [20]
     assert stage_sizes(300, 25, smallest=25) == [300, 150, 75, 50, 25]
     with pytest.raises(ValueError, match="must start at 32"):

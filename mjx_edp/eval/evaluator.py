@@ -102,7 +102,8 @@ def _blocked(policy: Callable, n: int, block: int | None, shards: int = 1, const
 def stage_sizes(episodes: int, block: int | None, smallest: int | None = None) -> list[int]:
     """Batch sizes of the compacted rollout: halving, in whole blocks, down to one block; then
     halving within a block while a stage keeps at least `smallest` episodes (default a quarter
-    block: the last few long episodes run in a batch their size, not in a block of 25)."""
+    block, at least 2: the last few long episodes run in a batch their size, not in a block of
+    25)."""
     sizes = [episodes]
     if block is None or block >= episodes:
         return sizes
@@ -111,7 +112,7 @@ def stage_sizes(episodes: int, block: int | None, smallest: int | None = None) -
         if nxt >= sizes[-1]:
             break
         sizes.append(nxt)
-    smallest = max(1, block // 4) if smallest is None else smallest
+    smallest = max(2, block // 4) if smallest is None else smallest
     while sizes[-1] > 1 and -(-sizes[-1] // 2) >= smallest:
         sizes.append(-(-sizes[-1] // 2))
     return sizes
