@@ -78,7 +78,8 @@ if [ "$PART" = cache ] || [ "$PART" = all ]; then
 fi
 # Evaluation compaction on a GPU (on by default only where policy blocks are used, the CPU):
 # 1000 episodes of drawn lengths (Exp(200) in a 1000-step loop) in blocks of 250, one batch vs
-# stages of 1000 -> 500 -> 250 (not yet run on a GPU).
+# stages of whole blocks (1000 -> 500 -> 250) and with the sub-block ones (-> 125 -> 63) (not yet
+# run on a GPU).
 if [ "$PART" = compaction ] || [ "$PART" = all ]; then
   run eval_compaction_gpu 300 benchmarks/eval_compaction.py --episodes 1000 --policy-block 250 \
     --out "$OUT/eval_compaction_gpu.json"
