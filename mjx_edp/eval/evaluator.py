@@ -16,10 +16,11 @@ candidates: ~27% faster per step than 500 at once, measured); on accelerators le
 Compaction (with policy blocks, on one device): the rollout runs in stages of shrinking batches
 (e.g. 100 -> 50 -> 25 episodes in whole blocks, then 13 -> 7 within one); once no more episodes
 are alive than the next stage holds, the live ones are gathered into it and the ended ones are
-set aside. On CPU the policy's cost is linear in the batch, and a batch of mostly ended episodes was paying for the
-longest one (a hopper at 100k steps: mean length 204 of a 1000-step loop). Every episode draws its
-own random stream (`fold_in(episode key, t)`, vmapped per episode), so which batch it runs in does
-not change its actions: with or without compaction, and on 1 or N devices, the same episodes.
+set aside. On CPU the policy's cost is linear in the batch, and a batch of mostly ended episodes
+was paying for the longest one (a hopper at 100k steps: mean length 204 of a 1000-step loop).
+Every episode draws its own random stream (`fold_in(episode key, t)`, vmapped per episode), so
+which batch it runs in does not change its actions: with or without compaction, and on 1 or N
+devices, the same episodes.
 
 NaN guard: a step whose observation or reward is not finite (a simulator blow-up) ends that
 episode; its reward is dropped and it is counted in `blown_up`.
