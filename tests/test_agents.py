@@ -147,7 +147,11 @@ def tiny(name, **kw):
     return make_agent(name, hidden=(32, 32), **kw)
 
 
-@pytest.mark.parametrize("name", AGENT_NAMES)
+# diffusion_ql (not a table algorithm, 25 s of compile) runs with `-m slow`.
+@pytest.mark.parametrize(
+    "name",
+    [pytest.param(n, marks=pytest.mark.slow) if n == "diffusion_ql" else n for n in AGENT_NAMES],
+)
 def test_update_composes_under_scan_and_vmap(name):
     data = bandit(512)
     agent = tiny(name)
@@ -274,6 +278,7 @@ def test_td3bc_obs_normaliser():
     np.testing.assert_allclose(a1, a2)
 
 
+@pytest.mark.slow
 def test_scan_unroll_changes_nothing_but_speed():
     data = bandit(512)
     agent = tiny("edp_td3")

@@ -27,8 +27,16 @@ def _gym(name):
     return gym.make(name).unwrapped
 
 
-@pytest.mark.parametrize("backend", ["mjx", "c"])
-@pytest.mark.parametrize("name,gym_name", [("hopper", "Hopper-v4"), ("walker2d", "Walker2d-v4")])
+CASES = [
+    ("hopper", "Hopper-v4", "mjx"),
+    ("hopper", "Hopper-v4", "c"),
+    ("walker2d", "Walker2d-v4", "c"),
+    # walker2d on MJX: 50 s of compile on 2 cores, so `pytest -m slow`
+    pytest.param("walker2d", "Walker2d-v4", "mjx", marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize("name,gym_name,backend", CASES)
 def test_locomotion_matches_mujoco_c(name, gym_name, backend):
     env = envs.make(name, backend=backend)
     reset, step = jax.jit(env.reset), jax.jit(env.step)

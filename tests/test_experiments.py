@@ -350,6 +350,7 @@ def test_ablation_cell_reevaluates_checkpoints(iql_run):
         assert {k: getattr(sampling, k) for k, _ in c.sampling} == dict(c.sampling)
 
 
+@pytest.mark.slow  # one ablation cell's re-evaluation stays in the default run
 def test_ablation_cells_of_one_run_share_one_program(iql_run, tmp_path):
     """The ablation cells of one run are one evaluation: one compiled program (the C.4 scales
     traced per policy), each cell scoring as it does alone, the sampler equal to training's as
@@ -681,6 +682,7 @@ def test_summary_numbers_use_eval_metrics():
     )
 
 
+@pytest.mark.slow  # grouped training: tests/test_train_group.py; runner grouping: the next test
 def test_group_datasets_trains_one_program(workspace, iql_run, tmp_path, monkeypatch):
     """--group-datasets: hopper-medium and hopper-medium-replay EDP-IQL train in one program;
     the hopper-medium cell's summary is the solo run's (iql_run) to float32 rounding; run_info

@@ -646,6 +646,7 @@ def test_train_antmaze_resumes_in_segments(tmp_path, capsys, monkeypatch):
         np.testing.assert_array_equal(np.asarray(exported[k]), np.asarray(trained[k]))
 
 
+@pytest.mark.slow
 def test_samples_by_isa_script_generates_once_per_cap(tmp_path):
     """scripts/samples_by_isa.py: one generation per instruction-set cap, each recording the set
     its policy ran with (the dataset's `generator/policy_isa`)."""
