@@ -147,11 +147,7 @@ def tiny(name, **kw):
     return make_agent(name, hidden=(32, 32), **kw)
 
 
-# diffusion_ql (not a table algorithm, 25 s of compile) runs with `-m slow`.
-@pytest.mark.parametrize(
-    "name",
-    [pytest.param(n, marks=pytest.mark.slow) if n == "diffusion_ql" else n for n in AGENT_NAMES],
-)
+@pytest.mark.parametrize("name", AGENT_NAMES)
 def test_update_composes_under_scan_and_vmap(name):
     data = bandit(512)
     agent = tiny(name)

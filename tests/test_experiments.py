@@ -682,7 +682,7 @@ def test_summary_numbers_use_eval_metrics():
     )
 
 
-@pytest.mark.slow  # grouped training: tests/test_train_group.py; runner grouping: the next test
+@pytest.mark.slow  # grouped training: test_train_group.py; runner grouping and cost shares: next test
 def test_group_datasets_trains_one_program(workspace, iql_run, tmp_path, monkeypatch):
     """--group-datasets: hopper-medium and hopper-medium-replay EDP-IQL train in one program;
     the hopper-medium cell's summary is the solo run's (iql_run) to float32 rounding; run_info
@@ -732,9 +732,14 @@ def test_edp_td3_and_diffusion_bc_cells_train_and_evaluate_in_one_program(worksp
     assert "in one program with hopper-medium__diffusion_bc (4 runs)" in plan
     out = runner.run(cells, s, echo=lambda _: None)
     assert out.done == [c.key for c in cells] and not out.failed
-    for c in cells:
-        cost = json.loads(sm.summary_path(s.metrics, c).read_text())["cost"]
+    got = [json.loads(sm.summary_path(s.metrics, c).read_text()) for c in cells]
+    for summ, other in zip(got, got[::-1], strict=True):
+        cost = summ["cost"]
         assert cost["runs_in_program"] == 4 and cost["deferred_eval"]["programs"] == 1
+        # the program's time is counted once: each cell carries half of it
+        assert cost["shared_with"] == [other["run_dir"]]
+        assert cost["wall_share_s"] == pytest.approx(cost["wall_s"] / 2, abs=1e-3)
+        assert cost["deferred_eval"]["share"] == 0.5
 
 
 def test_a_diverged_cell_leaves_its_group(monkeypatch, tmp_path):
