@@ -665,6 +665,24 @@ def test_report_names_cells_trained_on_another_dataset_sample(tmp_path):
     assert "| walker2d-medium | 40.0 ± 1.0 † | 40.0 ± 1.0 † | 40.0 ± 1.0 † |" in text
 
 
+def test_cost_table_gives_training_speed_per_kind_of_device():
+    def summary(dataset, algo, kind, its):
+        cost = {"device_kind": kind, "device_count": 1, "train_iterations_per_s": its}
+        cost.update(wall_s=3600.0, compile_s=60.0, device_hours=1.0)
+        return {"dataset": dataset, "algo": algo, "seeds": 3, "cost": cost}
+
+    sums = {t: {} for t in report.TABLES}
+    sums["locomotion"] = {
+        "hopper-medium__edp_td3": summary("hopper-medium", "edp_td3", "cpu", 18.0),
+        "walker2d-medium__edp_td3": summary("walker2d-medium", "edp_td3", "NVIDIA H200", 1690.0),
+        "hopper-medium-replay__edp_td3": summary("hopper-medium-replay", "edp_td3", "cpu", 20.0),
+        "hopper-medium__td3bc": summary("hopper-medium", "td3bc", "cpu", 34.0),
+    }
+    row = next(r for r in report.cost_section(sums) if r.startswith("| locomotion | 4 |"))
+    # a median over GPU and CPU cells together would be a CPU or a GPU figure by majority
+    assert row.endswith("| EDP-TD3 1690 GPU / 19 CPU, TD3+BC 34 CPU |"), row
+
+
 def test_summary_numbers_use_eval_metrics():
     h = np.arange(24, dtype=float).reshape(12, 2)
     assert sm.seed_stats(h.max(0))["per_seed"] == [22.0, 23.0]

@@ -478,7 +478,7 @@ def eas_stage_section(sums: Summaries) -> list[str]:
 def cost_section(sums: Summaries) -> list[str]:
     lines = [
         "| table | cells measured | device(s) | device-hours | wall (h) | compile (h) | "
-        "median train it/s per algorithm |",
+        "median train it/s per algorithm and device |",
         "|---|---:|---|---:|---:|---:|---|",
     ]
     for table in TABLES:
@@ -488,11 +488,19 @@ def cost_section(sums: Summaries) -> list[str]:
             continue
         costs = [s["cost"] for s in got]
         kinds = sorted({f"{c.get('device_kind')} x{c.get('device_count')}" for c in costs})
-        its: dict[str, list[float]] = {}
+        # Per algorithm and per kind of device: a median over GPU and CPU cells together says
+        # nothing about either.
+        its: dict[str, dict[str, list[float]]] = {}
         for s in got:
             if s["cost"].get("train_iterations_per_s"):
-                its.setdefault(s["algo"], []).append(s["cost"]["train_iterations_per_s"])
-        rates = ", ".join(f"{ALGO_LABELS.get(a, a)} {np.median(v):.0f}" for a, v in its.items())
+                on = "CPU" if s["cost"].get("device_kind") == "cpu" else "GPU"
+                by_device = its.setdefault(s["algo"], {})
+                by_device.setdefault(on, []).append(s["cost"]["train_iterations_per_s"])
+        rates = ", ".join(
+            f"{ALGO_LABELS.get(a, a)} "
+            + " / ".join(f"{np.median(v[on]):.0f} {on}" for on in ("GPU", "CPU") if on in v)
+            for a, v in its.items()
+        )
         lines.append(
             f"| {table} | {len(got)} | {', '.join(kinds)} | "
             f"{sum(c['device_hours'] for c in costs):.2f} | "
