@@ -525,6 +525,16 @@ def test_headline_compares_the_datasets_both_rows_have():
     }
     assert report.paired_so_far({"locomotion": full}, "locomotion", "edp_td3", "td3bc") == ""
     assert text in report.headline_section(sums)[0]
+    # cells of one dataset trained on two samples of its recipe are compared, and counted
+    loc = sums["locomotion"]
+    loc["walker2d-medium__edp_td3"]["dataset_info"] = {"transitions": 10**6, "episodes": 2610}
+    loc["walker2d-medium__td3bc"]["dataset_info"] = {"transitions": 10**6, "episodes": 2644}
+    assert "with both (1 of them on two samples of the recipe): EDP-TD3 40.0" in (
+        report.paired_so_far(sums, "locomotion", "edp_td3", "td3bc")
+    )
+    loc["hopper-medium__diffusion_bc"] = cell(35.0)
+    policy_improvement = report.headline_section(sums)[1]
+    assert "EDP-TD3 30.0 vs diffusion BC 35.0, EDP-TD3 ahead on 0 of 1." in policy_improvement
 
 
 def test_still_to_run_lists_the_pending_cells_as_commands():

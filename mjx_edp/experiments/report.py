@@ -619,13 +619,19 @@ def paired_so_far(sums: Summaries, table: str, a: str, b: str) -> str:
     sees the trend before the averages exist ("" when none, or both rows are complete)."""
     datasets = LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS
     pairs = [(_get(sums, table, d, a), _get(sums, table, d, b)) for d in datasets]
-    both = [(x["rat"]["mean"], y["rat"]["mean"]) for x, y in pairs if x and y]
+    pairs = [(x, y) for x, y in pairs if x and y]
+    both = [(x["rat"]["mean"], y["rat"]["mean"]) for x, y in pairs]
     if not both or len(both) == len(datasets):
         return ""
     ra, rb = np.mean(both, axis=0)
     ahead = sum(x > y for x, y in both)
+    # Two cells of a dataset may have trained on different samples of its recipe (the tables'
+    # daggers): still one recipe, so they are compared, and the reader is told how many.
+    infos = [(x.get("dataset_info"), y.get("dataset_info")) for x, y in pairs]
+    apart = sum(bool(i and j) and sample_id(i) != sample_id(j) for i, j in infos)
+    where = f" ({apart} of them on two samples of the recipe)" if apart else ""
     return (
-        f" So far, on the {len(both)} datasets with both: {ALGO_LABELS[a]} {ra:.1f} vs "
+        f" So far, on the {len(both)} datasets with both{where}: {ALGO_LABELS[a]} {ra:.1f} vs "
         f"{ALGO_LABELS[b]} {rb:.1f}, {ALGO_LABELS[a]} ahead on {ahead} of {len(both)}."
     )
 
@@ -638,6 +644,12 @@ def headline_section(sums: Summaries) -> list[str]:
         f"- Gym locomotion, RAT averaged over the 9 datasets: EDP-TD3 {_num(td3)} vs TD3+BC "
         f"{_num(bc)} (paper: 85.5 vs 69.7)."
         + paired_so_far(sums, "locomotion", "edp_td3", "td3bc"),
+        # Not one of the issue's expectations: what the policy-improvement term adds at this
+        # length, the other terms alike (diffusion BC is EDP-TD3 with eta = 0, same critics, EAS).
+        "- Policy improvement, RAT averaged over the 9 datasets: EDP-TD3 "
+        f"{_num(td3)} vs diffusion BC {_num(_family_average(sums, 'locomotion', 'diffusion_bc', 'rat'))}"
+        " (diffusion BC is EDP-TD3 with eta = 0: the same critics and EAS, a policy that only "
+        "imitates; no paper row)." + paired_so_far(sums, "locomotion", "edp_td3", "diffusion_bc"),
         "- Ant-maze, RAT (OMS) averaged over the 6 datasets, the paper's most stable being "
         "EDP-IQL at 73.4 (89.2 as printed): "
         + ", ".join(
