@@ -1,10 +1,11 @@
 """Why an ant-maze policy's evaluation episodes fail: each episode classified by how it ended.
 
     python scripts/antmaze_failures.py runs/antmaze-umaze__edp_iql [--step 100000] \
-        [--seed-index 0] [--episodes 60] [--key 1] [--out f.json]
+        [--seed-index 0] [--episodes 60] [--key 1] [--num-candidates 1] [--out f.json]
 
 Rolls out `--episodes` evaluation episodes (the run's env and evaluation sampler, MuJoCo C
-physics) of one seed's checkpoint, keeping the torso's orientation that the table's evaluation
+physics; `--num-candidates` overrides its EAS candidate count, 1 being one diffusion sample
+without EAS) of one seed's checkpoint, keeping the torso's orientation that the table's evaluation
 does not, and sorts every episode into the first of
 - `success`: came within the reward radius of its goal;
 - `flipped`: the torso turned upside down (its z axis pointing down) - the ant cannot right itself;
@@ -33,7 +34,14 @@ from mjx_edp.train.setup import build_agent, build_env, eval_sampling
 NEAR = 1.0  # metres from the relabel goal that count as "got there"
 
 
-def rollout(run_dir: str, step: int | None, seed_index: int, episodes: int, key: int):
+def rollout(
+    run_dir: str,
+    step: int | None,
+    seed_index: int,
+    episodes: int,
+    key: int,
+    num_candidates: int | None = None,
+):
     run = batch.load_run(run_dir, "last" if step is None else [step])
     cfg = run.config
     if cfg.env.name != "ant_maze":
@@ -41,6 +49,10 @@ def rollout(run_dir: str, step: int | None, seed_index: int, episodes: int, key:
     agent = build_agent(cfg)
     env = build_env(cfg, backend="c")
     sampling = eval_sampling(cfg, agent)
+    if num_candidates is not None:
+        if sampling is None:
+            raise SystemExit(f"error: {run_dir}'s agent has no diffusion sampler to override")
+        sampling = dataclasses.replace(sampling, num_candidates=num_candidates)
     state = jax.tree.map(lambda x: x[0, seed_index], run.states)
     reset, step_fn = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
     act = jax.jit(lambda s, o, k: agent.act(s, o, k, sampling))
@@ -83,10 +95,13 @@ def main() -> None:
     ap.add_argument("--seed-index", type=int, default=0)
     ap.add_argument("--episodes", type=int, default=60)
     ap.add_argument("--key", type=int, default=1, help="PRNG key of the episodes and sampler")
+    ap.add_argument(
+        "--num-candidates", type=int, default=None, help="EAS candidates (default: the run's)"
+    )
     ap.add_argument("--out", default=None, help="write the JSON here instead of to stdout")
     args = ap.parse_args()
     run, sampling, goals, success, end_obs, flip_t, flip_xy = rollout(
-        args.run_dir, args.step, args.seed_index, args.episodes, args.key
+        args.run_dir, args.step, args.seed_index, args.episodes, args.key, args.num_candidates
     )
     relabel_goal = mazes.cell_to_xy(mazes.get_maze(run.config.maze).goal_cell)
     kinds = classify(success, end_obs[:, :2], flip_t, relabel_goal)
