@@ -47,12 +47,13 @@ def rollout(
     if cfg.env.name != "ant_maze":
         raise SystemExit(f"error: {run_dir} is a {cfg.env.name} run, not an ant-maze one")
     agent = build_agent(cfg)
+    if num_candidates is not None:
+        if agent.eval_sampling is None:
+            raise SystemExit(f"error: {run_dir}'s agent has no diffusion sampler to override")
+        cfg = cfg.with_sampling(num_candidates=num_candidates)  # as `mjx_edp.eval sampling.*=`
+        cfg.validate_basic()
     env = build_env(cfg, backend="c")
     sampling = eval_sampling(cfg, agent)
-    if num_candidates is not None:
-        if sampling is None:
-            raise SystemExit(f"error: {run_dir}'s agent has no diffusion sampler to override")
-        sampling = dataclasses.replace(sampling, num_candidates=num_candidates)
     state = jax.tree.map(lambda x: x[0, seed_index], run.states)
     reset, step_fn = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
     act = jax.jit(lambda s, o, k: agent.act(s, o, k, sampling))
