@@ -29,6 +29,7 @@ import numpy as np
 from mjx_edp.envs import mazes
 from mjx_edp.envs.ant_maze import upside_down
 from mjx_edp.eval import batch
+from mjx_edp.train.config import ConfigError
 from mjx_edp.train.setup import build_agent, build_env, eval_sampling
 
 NEAR = 1.0  # metres from the relabel goal that count as "got there"
@@ -43,15 +44,15 @@ def rollout(
     num_candidates: int | None = None,
 ):
     run = batch.load_run(run_dir, "last" if step is None else [step])
-    cfg = run.config
-    if cfg.env.name != "ant_maze":
-        raise SystemExit(f"error: {run_dir} is a {cfg.env.name} run, not an ant-maze one")
-    agent = build_agent(cfg)
+    if run.config.env.name != "ant_maze":
+        raise SystemExit(f"error: {run_dir} is a {run.config.env.name} run, not an ant-maze one")
     if num_candidates is not None:
-        if agent.eval_sampling is None:
-            raise SystemExit(f"error: {run_dir}'s agent has no diffusion sampler to override")
-        cfg = cfg.with_sampling(num_candidates=num_candidates)  # as `mjx_edp.eval sampling.*=`
-        cfg.validate_basic()
+        try:  # as `mjx_edp.eval sampling.num_candidates=`
+            run = batch.with_sampling(run, {"num_candidates": num_candidates})
+        except ConfigError as e:
+            raise SystemExit(f"error: {e}") from None
+    cfg = run.config
+    agent = build_agent(cfg)
     env = build_env(cfg, backend="c")
     sampling = eval_sampling(cfg, agent)
     state = jax.tree.map(lambda x: x[0, seed_index], run.states)

@@ -4,6 +4,7 @@ Gymnasium cross-check, the ant-maze trajectory plot, and missing / corrupt check
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -19,7 +20,9 @@ from test_train_support import tiny_config, write_tiny_dataset
 
 from mjx_edp.envs.base import State
 from mjx_edp.eval import __main__ as eval_cli
+from mjx_edp.eval import batch
 from mjx_edp.eval.evaluator import make_evaluator
+from mjx_edp.train.config import ConfigError
 from mjx_edp.train.loop import train
 from mjx_edp.train.sinks import read_metrics
 
@@ -202,6 +205,14 @@ def test_sampler_overrides_are_applied_and_recorded(runs, tmp_path, capsys):
         assert eval_cli.main([f"run={a}", bad, f"out={tmp_path / 'bad'}"]) == 2
         assert message in capsys.readouterr().err
         assert not (tmp_path / "bad").exists()
+    # the same check as a library call (scripts/antmaze_failures.py --num-candidates uses it)
+    run = batch.load_run(a, [40])
+    assert batch.with_sampling(run, {"num_candidates": 1}).config.sampling.num_candidates == 1
+    with pytest.raises(ConfigError, match="sampling.num_candidates"):
+        batch.with_sampling(run, {"num_candidates": 0})
+    td3bc = dataclasses.replace(run.config, algo=dataclasses.replace(run.config.algo, name="td3bc"))
+    with pytest.raises(ConfigError, match="deterministic actor"):
+        batch.with_sampling(dataclasses.replace(run, config=td3bc), {"num_candidates": 1})
 
 
 def test_gymnasium_cross_check(runs, tmp_path):

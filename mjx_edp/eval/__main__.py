@@ -106,19 +106,6 @@ def parse(argv: list[str]) -> EvalArgs:
     return EvalArgs(tuple(runs), **kw)
 
 
-def _with_sampling(run, overrides: dict):
-    from mjx_edp.train.setup import build_agent
-
-    if build_agent(run.config).eval_sampling is None:
-        raise ConfigError(
-            f"{run.run_dir}: {run.config.algo.name} acts with a deterministic actor, it has no "
-            "sampler to change; drop the sampling.* keys for this run"
-        )
-    cfg = run.config.with_sampling(**overrides)
-    cfg.validate_basic()
-    return dataclasses.replace(run, config=cfg)
-
-
 def _out_dir(args: EvalArgs) -> Path:
     if args.out:
         out = Path(args.out)
@@ -204,7 +191,7 @@ def _main(args: EvalArgs) -> int:
 
     runs = [batch.load_run(r, args.checkpoints) for r in args.runs]
     if args.sampling:
-        runs = [_with_sampling(r, dict(args.sampling)) for r in runs]
+        runs = [batch.with_sampling(r, dict(args.sampling)) for r in runs]
     if args.backend == "gymnasium":
         for r in runs:
             if r.config.env.name not in GYM_IDS:

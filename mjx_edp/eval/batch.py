@@ -21,7 +21,7 @@ from mjx_edp import parallel
 from mjx_edp.eval import metrics as em
 from mjx_edp.eval.evaluator import make_evaluator, over_policies
 from mjx_edp.train import checkpoint as ck
-from mjx_edp.train.config import RunConfig
+from mjx_edp.train.config import ConfigError, RunConfig
 from mjx_edp.train.group import agent_identity
 from mjx_edp.train.program import eval_key
 from mjx_edp.train.setup import build_agent, build_env, eval_sampling
@@ -72,6 +72,20 @@ def load_run(path: str | Path, which: str | list[int] = "all") -> RunCheckpoints
 # instead of compile-time constants: runs that differ only in them (the C.4 ablations of one
 # checkpoint set) share one compiled program, each policy with its own values.
 RUNTIME_SAMPLING = ("policy_scale", "init_noise_scale")
+
+
+def with_sampling(run: RunCheckpoints, overrides: dict) -> RunCheckpoints:
+    """The run with its `sampling.*` fields replaced and validated (`mjx_edp.eval sampling.*=`,
+    `scripts/antmaze_failures.py --num-candidates`); a run whose agent acts with a deterministic
+    actor has no sampler to change and is refused."""
+    if build_agent(run.config).eval_sampling is None:
+        raise ConfigError(
+            f"{run.run_dir}: {run.config.algo.name} acts with a deterministic actor, it has no "
+            "sampler to change; drop the sampling.* keys for this run"
+        )
+    cfg = run.config.with_sampling(**overrides)
+    cfg.validate_basic()
+    return dataclasses.replace(run, config=cfg)
 
 
 def program_key(cfg: RunConfig) -> str:
