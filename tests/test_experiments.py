@@ -350,6 +350,26 @@ def test_ablation_cell_reevaluates_checkpoints(iql_run):
         assert {k: getattr(sampling, k) for k, _ in c.sampling} == dict(c.sampling)
 
 
+def test_evaluation_cell_of_a_run_whose_checkpoints_are_gone_is_blocked(iql_run, tmp_path):
+    """The source is summarised (done) but this machine has not its run directory: the plan
+    says blocked, naming the directory, and `run` skips the cell instead of failing on it."""
+    s, cell, *_ = iql_run
+    metrics = tmp_path / "metrics"  # the source's summary alone
+    theirs = sm.summary_path(metrics, cell)
+    theirs.parent.mkdir(parents=True)
+    shutil.copy(sm.summary_path(s.metrics, cell), theirs)
+    elsewhere = dataclasses.replace(s, root=str(tmp_path / "runs"), metrics=str(metrics))
+    same = Cell("ablations", "hopper-medium", "edp_iql_tau1", "edp_iql", (("policy_scale", 1.0),))
+    (src, src_st), (_, st) = runner.plan((same,), elsewhere)
+    assert src == cell and src_st.action == "done"
+    assert st.action == "blocked" and "no checkpoints" in st.detail
+    assert str(tmp_path / "runs") in st.detail
+    here = dataclasses.replace(s, metrics=str(metrics))  # where the checkpoints are
+    assert runner.plan((same,), here)[1][1].action == "evaluate"
+    out = runner.run((same,), elsewhere, echo=lambda _: None)
+    assert out.done == [] and [k for k, _ in out.failed] == [same.key]
+
+
 @pytest.mark.slow  # one ablation cell's re-evaluation stays in the default run
 def test_ablation_cells_of_one_run_share_one_program(iql_run, tmp_path):
     """The ablation cells of one run are one evaluation: one compiled program (the C.4 scales

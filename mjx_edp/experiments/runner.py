@@ -294,9 +294,27 @@ def plan(cells: tuple[Cell, ...], s: Settings) -> list[tuple[Cell, Status]]:
         src = seen.get(c.source) if c.source is not None else None
         if st.needs_work and src is not None and src.action == "blocked":
             st = Status("blocked", f"its training cell {c.source.key} is blocked")
+        elif st.action == "evaluate" and src is not None and src.action == "done":
+            st = _source_checkpoints(c, s) or st
         seen[c] = st
         out.append((c, st))
     return out
+
+
+def _source_checkpoints(cell: Cell, s: Settings) -> Status | None:
+    """Blocked where an evaluation cell's source run is summarised but its run directory lacks
+    the last checkpoint (trained on another machine, or the directory was removed): the plan says
+    so up front instead of failing when the cell's turn comes."""
+    cfg = train_config(cell, s)
+    latest = ck.latest_step(Path(cfg.run_dir))
+    if latest is not None and latest >= cfg.train.steps:
+        return None
+    return Status(
+        "blocked",
+        f"{cell.source.key} is done but {cfg.run_dir} holds "
+        f"{'no checkpoints' if latest is None else f'checkpoints only to step {latest}'}: "
+        "run it where those checkpoints are, or move its summary away to retrain it",
+    )
 
 
 TRAINS = ("new", "resume", "extend")  # statuses of a cell that trains now
