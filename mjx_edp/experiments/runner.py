@@ -305,15 +305,21 @@ def _source_checkpoints(cell: Cell, s: Settings) -> Status | None:
     """Blocked where an evaluation cell's source run is summarised but its run directory lacks
     the last checkpoint (trained on another machine, or the directory was removed): the plan says
     so up front instead of failing when the cell's turn comes."""
-    cfg = train_config(cell, s)
-    latest = ck.latest_step(Path(cfg.run_dir))
-    if latest is not None and latest >= cfg.train.steps:
+    why = _missing_source_checkpoints(cell, train_config(cell, s))
+    return None if why is None else Status("blocked", why)
+
+
+def _missing_source_checkpoints(cell: Cell, cfg: RunConfig) -> str | None:
+    """Why `cfg.run_dir` cannot be evaluated for `cell` (its last checkpoint is not the finished
+    run's), None if it can: the one check of the plan and of `_evaluate_cells`."""
+    steps = variants.last_checkpoints(Path(cfg.run_dir))
+    if steps and steps[-1] == cfg.train.steps:
         return None
-    return Status(
-        "blocked",
+    return (
         f"{cell.source.key} is done but {cfg.run_dir} holds "
-        f"{'no checkpoints' if latest is None else f'checkpoints only to step {latest}'}: "
-        "run it where those checkpoints are, or move its summary away to retrain it",
+        f"{f'checkpoints to step {steps[-1]}' if steps else 'no checkpoints'}, not its final "
+        f"step {cfg.train.steps}: run it where those checkpoints are, or move its summary away "
+        "to retrain it"
     )
 
 
@@ -641,12 +647,10 @@ def _evaluate_cells(cells: tuple[Cell, ...], s: Settings) -> list[Path]:
     cell = cells[0]
     cfg = train_config(cell, s)
     source_dir = Path(cfg.run_dir)
+    why = _missing_source_checkpoints(cell, cfg)
+    if why is not None:
+        raise ck.CheckpointError(why)
     steps = variants.last_checkpoints(source_dir)
-    if not steps or steps[-1] != cfg.train.steps:
-        raise ck.CheckpointError(
-            f"{source_dir}: needs the checkpoints of the finished run {cell.source.key} "
-            f"(have steps {steps or 'none'}); its run directory is not on this machine?"
-        )
     run = batch.load_run(source_dir, steps)
     if cell.algo == EAS_ALGO:
         score, timing = variants.evaluate_with_sampling(
