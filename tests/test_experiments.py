@@ -1129,3 +1129,22 @@ def test_report_sets_eas_beside_one_sample_at_the_first_and_last_checkpoint():
     )
     del sums["ablations"][f"halfcheetah-medium__{noise_name(0.0)}"]
     assert report.eas_stage_section(sums) == []  # a run without both re-evaluations: no section
+
+
+def test_report_says_whether_the_rows_still_rise_when_the_runs_stop():
+    """Last 3 evaluations against the 3 before them, per algorithm over its datasets; a curve
+    too short for both windows is left out, and a table with none has no section."""
+
+    def cell(curve):
+        return {"eval_per_seed": [[x, x + 2.0] for x in curve], "steps": 60, "eval_every": 10}
+
+    sums = {t: {} for t in report.TABLES}
+    sums["locomotion"]["hopper-medium__edp_td3"] = cell([0, 0, 0, 10, 10, 10])  # rising by 10
+    sums["locomotion"]["walker2d-medium__edp_td3"] = cell([8, 8, 8, 6, 6, 6])  # falling by 2
+    sums["locomotion"]["hopper-medium__td3bc"] = cell([1, 2, 3, 4, 5])  # 5 evaluations: too few
+    lines = report.trend_section(sums, "locomotion")
+    assert lines[0] == "### Locomotion: still improving when the runs stop?"
+    assert "(60 steps, evaluated every 10)" in lines[2]
+    assert "| EDP-TD3 | 2 | 5.0 | 9.0 | +4.0 | 1 of 2 | 9.0 |" in lines
+    assert not any(x.startswith("| TD3+BC |") for x in lines)
+    assert report.trend_section(sums, "antmaze") == []

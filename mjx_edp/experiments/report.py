@@ -297,6 +297,54 @@ def table5_section(
     return lines
 
 
+def trend_section(sums: Summaries, table: str, window: int = 3) -> list[str]:
+    """Is each row still rising when the runs stop? Per algorithm, the seeds' mean score over the
+    last `window` evaluations against the `window` before them, per dataset. Why: our runs are a
+    fraction of the paper's length (2M steps locomotion, 1M ant-maze), and RAT averages the last
+    10 evaluations, i.e. here the whole curve; rows still rising at the end say the gap to the
+    paper is partly length."""
+    datasets = LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS
+    algos = LOCOMOTION_ALGOS if table == "locomotion" else ANTMAZE_ALGOS
+    rows, runs = [], []
+    for a in algos:
+        late, early, last = [], [], []
+        for d in datasets:
+            s = _get(sums, table, d, a)
+            curve = s and [float(np.mean(v)) for v in s.get("eval_per_seed") or []]
+            if not curve or len(curve) < 2 * window:
+                continue
+            runs.append(s)
+            late.append(np.mean(curve[-window:]))
+            early.append(np.mean(curve[-2 * window : -window]))
+            last.append(curve[-1])
+        if not late:
+            continue
+        rising = sum(x > y for x, y in zip(late, early, strict=True))
+        gain = float(np.mean(np.subtract(late, early)))
+        rows.append(
+            f"| {ALGO_LABELS[a]} | {len(late)} | {_num(np.mean(early))} | {_num(np.mean(late))} | "
+            f"{'+' if gain >= 0 else ''}{gain:.1f} | {rising} of {len(late)} | "
+            f"{_num(np.mean(last))} |"
+        )
+    if not rows:
+        return []
+    length, every = (_distinct(r.get(k) for r in runs) for k in ("steps", "eval_every"))
+    label = "Locomotion" if table == "locomotion" else "Ant-maze"
+    return [
+        f"### {label}: still improving when the runs stop?",
+        "",
+        f"Are the runs still improving when they stop ({length} steps, evaluated every "
+        f"{every})? Per algorithm, the mean over the measured datasets of the seeds' mean score "
+        f"over the last {window} evaluations and over the {window} before them; a dataset is "
+        "rising when the later mean is higher.",
+        "",
+        f"| algorithm | datasets | previous {window} | last {window} | "
+        "gain | rising | last evaluation |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+        *rows,
+    ]
+
+
 def antmaze_failure_section(sums: Summaries) -> list[str]:
     """The measured ant-maze cells' last evaluation: success and the share of episodes in which
     the ant ever lay upside down (it cannot right itself; the evaluator's `flipped`)."""
@@ -673,6 +721,10 @@ def table4_section() -> list[str]:
     return lines
 
 
+def _spaced(lines: list[str]) -> list[str]:
+    return [*lines, ""] if lines else []
+
+
 def render(
     sums: Summaries,
     behaviour: dict[str, float],
@@ -719,10 +771,12 @@ def render(
         "",
         "The paper gives no OMS for TD3+BC (its RAT is Table 6's) and no diffusion-BC row.",
         "",
+        *_spaced(trend_section(sums, "locomotion")),
         "## Table 5: ant-maze",
         "",
         *table5_section(sums, "antmaze", behaviour, other),
         "",
+        *_spaced(trend_section(sums, "antmaze")),
         "### Ant-maze: how the episodes end",
         "",
         *antmaze_failure_section(sums),
