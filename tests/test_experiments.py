@@ -1145,6 +1145,6 @@ def test_report_says_whether_the_rows_still_rise_when_the_runs_stop():
     lines = report.trend_section(sums, "locomotion")
     assert lines[0] == "### Locomotion: still improving when the runs stop?"
     assert "(60 steps, evaluated every 10)" in lines[2]
-    assert "| EDP-TD3 | 2 | 5.0 | 9.0 | +4.0 | 1 of 2 | 9.0 |" in lines
+    assert "| EDP-TD3 | 2 | 5.0 | 9.0 | +4.0 | -2.0 .. +10.0 | 1 of 2 | 9.0 |" in lines
     assert not any(x.startswith("| TD3+BC |") for x in lines)
     assert report.trend_section(sums, "antmaze") == []

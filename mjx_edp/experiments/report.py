@@ -319,12 +319,12 @@ def trend_section(sums: Summaries, table: str, window: int = 3) -> list[str]:
             last.append(curve[-1])
         if not late:
             continue
-        rising = sum(x > y for x, y in zip(late, early, strict=True))
-        gain = float(np.mean(np.subtract(late, early)))
+        gains = np.subtract(late, early)
+        rising = int((gains > 0).sum())
         rows.append(
             f"| {ALGO_LABELS[a]} | {len(late)} | {_num(np.mean(early))} | {_num(np.mean(late))} | "
-            f"{'+' if gain >= 0 else ''}{gain:.1f} | {rising} of {len(late)} | "
-            f"{_num(np.mean(last))} |"
+            f"{np.mean(gains):+.1f} | {gains.min():+.1f} .. {gains.max():+.1f} | "
+            f"{rising} of {len(late)} | {_num(np.mean(last))} |"
         )
     if not rows:
         return []
@@ -339,8 +339,8 @@ def trend_section(sums: Summaries, table: str, window: int = 3) -> list[str]:
         "rising when the later mean is higher.",
         "",
         f"| algorithm | datasets | previous {window} | last {window} | "
-        "gain | rising | last evaluation |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "gain | gain per dataset | rising | last evaluation |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
         *rows,
     ]
 
