@@ -243,6 +243,13 @@ def protocol_section(sums: Summaries, documented: dict[str, dict] | None = None)
     return lines
 
 
+def _table5_rows(table: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(datasets, algorithms) of a Table 5 family: "locomotion" or "antmaze"."""
+    if table == "locomotion":
+        return LOCOMOTION_DATASETS, LOCOMOTION_ALGOS
+    return ANTMAZE_DATASETS, ANTMAZE_ALGOS
+
+
 def _mark(value: str, other: bool) -> str:
     return f"{value} {OTHER_SAMPLE}" if other and value != DASH else value
 
@@ -253,8 +260,7 @@ def table5_section(
     behaviour: dict[str, float],
     other: set[tuple[str, str]] = frozenset(),
 ) -> list[str]:
-    datasets = LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS
-    algos = LOCOMOTION_ALGOS if table == "locomotion" else ANTMAZE_ALGOS
+    datasets, algos = _table5_rows(table)
     lines = [
         f"| dataset | behaviour data | algorithm | RAT (ours) | OMS (ours) | "
         f"RAT ({paper.D4RL_LABEL}) | OMS ({paper.D4RL_LABEL}) |",
@@ -303,8 +309,7 @@ def trend_section(sums: Summaries, table: str, window: int = 3) -> list[str]:
     fraction of the paper's length (2M steps locomotion, 1M ant-maze), and RAT averages the last
     10 evaluations, i.e. here the whole curve; rows still rising at the end say the gap to the
     paper is partly length."""
-    datasets = LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS
-    algos = LOCOMOTION_ALGOS if table == "locomotion" else ANTMAZE_ALGOS
+    datasets, algos = _table5_rows(table)
     rows, runs = [], []
     for a in algos:
         late, early, last = [], [], []
@@ -342,6 +347,7 @@ def trend_section(sums: Summaries, table: str, window: int = 3) -> list[str]:
         "gain | gain per dataset | rising | last evaluation |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
         *rows,
+        "",
     ]
 
 
@@ -655,7 +661,7 @@ def cell_cost_rows(sums: Summaries) -> list[str]:
 
 
 def _family_average(sums: Summaries, table: str, algo: str, metric: str) -> float | None:
-    datasets = LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS
+    datasets, _ = _table5_rows(table)
     got = [_get(sums, table, d, algo) for d in datasets]
     if any(s is None for s in got):
         return None
@@ -665,7 +671,7 @@ def _family_average(sums: Summaries, table: str, algo: str, metric: str) -> floa
 def paired_so_far(sums: Summaries, table: str, a: str, b: str) -> str:
     """While a row is incomplete: `a` against `b` in RAT on the datasets both have, so a reader
     sees the trend before the averages exist ("" when none, or both rows are complete)."""
-    datasets = LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS
+    datasets, _ = _table5_rows(table)
     pairs = [(_get(sums, table, d, a), _get(sums, table, d, b)) for d in datasets]
     pairs = [(x, y) for x, y in pairs if x and y]
     both = [(x["rat"]["mean"], y["rat"]["mean"]) for x, y in pairs]
@@ -721,10 +727,6 @@ def table4_section() -> list[str]:
     return lines
 
 
-def _spaced(lines: list[str]) -> list[str]:
-    return [*lines, ""] if lines else []
-
-
 def render(
     sums: Summaries,
     behaviour: dict[str, float],
@@ -771,12 +773,12 @@ def render(
         "",
         "The paper gives no OMS for TD3+BC (its RAT is Table 6's) and no diffusion-BC row.",
         "",
-        *_spaced(trend_section(sums, "locomotion")),
+        *trend_section(sums, "locomotion"),
         "## Table 5: ant-maze",
         "",
         *table5_section(sums, "antmaze", behaviour, other),
         "",
-        *_spaced(trend_section(sums, "antmaze")),
+        *trend_section(sums, "antmaze"),
         "### Ant-maze: how the episodes end",
         "",
         *antmaze_failure_section(sums),
