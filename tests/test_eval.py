@@ -113,6 +113,39 @@ def test_compacted_rollout_gives_the_same_episodes():
             np.testing.assert_allclose(outs[0][k], other[k], rtol=1e-6, err_msg=k)
 
 
+class ActionEnv(CountingEnv):
+    """CountingEnv that shows the step's action as its recorded position: xy = (a, t)."""
+
+    def step(self, s, a):
+        ns = super().step(s, a)
+        return ns.replace(data=_Data(jnp.stack([a.sum(), ns.obs[0]])))
+
+
+def test_episode_noise_draws_the_policy_noise_once_per_episode():
+    """`sampling.episode_noise`: every step of an episode gets the episode's key (a random
+    policy then repeats its action), while episodes still differ; by default each step draws."""
+    from mjx_edp.diffusion.samplers import SamplingConfig
+
+    def act(state, obs, key, sampling):
+        return jax.random.uniform(key, (obs.shape[0], 1)) + 0.0 * obs[:, :1]
+
+    key = jax.random.PRNGKey(5)
+    for frozen in (True, False):
+        sampling = SamplingConfig(episode_noise=frozen)
+        out = jax.jit(make_evaluator(ActionEnv(), act, sampling, 32, record_xy=True))({}, key)
+        out = jax.device_get(out)
+        long = out["lengths"] >= 3
+        assert long.sum() >= 10
+        a = out["xy"][long, :3, 0]  # each long episode's first three actions
+        steps_equal = np.all(a == a[:, :1], axis=1)
+        assert steps_equal.all() if frozen else not steps_equal.any()
+        assert len(np.unique(a[:, 0])) == long.sum()  # one draw per episode, not one for all
+        # the per-step reward 1 + a: frozen episodes earn (1 + a) * length
+        if frozen:
+            expected = (1 + a[:, 0]) * out["lengths"][long]
+            np.testing.assert_allclose(out["returns"][long], expected, rtol=1e-6)
+
+
 class FlippingEnv(CountingEnv):
     """CountingEnv with the ant-maze `upside_down` metric: on at step 1 for episode id 2, and
     for every episode one step after it ended (the evaluator must not count that)."""
@@ -186,6 +219,9 @@ def test_sampler_overrides_are_applied_and_recorded(runs, tmp_path, capsys):
     """`sampling.*` keys evaluate the same checkpoints with another sampler (here EAS off and a
     deterministic start), recorded in results.json and the table; bad ones are refused."""
     _, a, _ = runs
+    assert eval_cli.parse([f"run={a}", "sampling.episode_noise=True"]).sampling == (
+        ("episode_noise", True),
+    )
     out = tmp_path / "ov"
     args = [f"run={a}", "checkpoints=40", "sampling.num_candidates=1"]
     assert eval_cli.main([*args, "sampling.init_noise_scale=0", f"out={out}"]) == 0
@@ -197,9 +233,22 @@ def test_sampler_overrides_are_applied_and_recorded(runs, tmp_path, capsys):
     got = report["runs"][0]["checkpoints"][0]["mean"]
     assert got != pytest.approx(trained["eval/normalized_score"], rel=1e-6)  # another sampler
     assert "sampling.num_candidates=1" in (out / "table.md").read_text()
+    # the policy's noise drawn once per episode: the agent's sampler records it, other episodes
+    frozen = tmp_path / "frozen"
+    assert (
+        eval_cli.main(
+            [f"run={a}", "checkpoints=40", "sampling.episode_noise=true", f"out={frozen}"]
+        )
+        == 0
+    )
+    report = json.loads((frozen / "results.json").read_text())
+    assert report["runs"][0]["config"]["sampling"]["episode_noise"] is True
+    got = report["runs"][0]["checkpoints"][0]["mean"]
+    assert got != pytest.approx(trained["eval/normalized_score"], rel=1e-6)
     for bad, message in (
         ("sampling.colour=1", "sampling fields"),
         ("sampling.nfe=many", "expected int"),
+        ("sampling.episode_noise=maybe", "expected bool"),
         ("sampling.init_noise_scale=2", "must be in [0, 1]"),
     ):
         assert eval_cli.main([f"run={a}", bad, f"out={tmp_path / 'bad'}"]) == 2

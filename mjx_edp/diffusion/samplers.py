@@ -42,6 +42,10 @@ class SamplingConfig:
     init_noise_scale: float = 1.0  # C.4: a_K = scale * N(0, I); 0 = "deterministic sampling"
     num_candidates: int = 1  # EAS N (Alg. 2); 1 = no selection. The authors evaluate with 50.
     eas_temperature: float = 1.0  # p ∝ exp(Q / T); T <= 0 takes the argmax
+    # Applied by the evaluator, not here: True gives every step of an episode the episode's one
+    # random key, so a_K (of each candidate) and EAS's draw are frozen per episode - a diagnostic
+    # of a policy that switches between modes of its data from one step to the next.
+    episode_noise: bool = False
 
 
 # ---------------------------------------------------------------- DDPM

@@ -15,7 +15,8 @@ seed 0). Keys:
 
 `sampling.FIELD=VALUE` evaluates with the runs' sampler changed (any field of the `sampling`
 section: `sampling.num_candidates=1` switches EAS off, `sampling.init_noise_scale=0`,
-`sampling.policy_scale=1.5`, `sampling.nfe=30`, ...); the table and results.json record it.
+`sampling.policy_scale=1.5`, `sampling.nfe=30`, `sampling.episode_noise=true` (the policy's noise
+drawn once per episode, not every step), ...); the table and results.json record it.
 A run without a sampler (TD3+BC's deterministic actor) is refused with it.
 
 `backend=gymnasium` (locomotion) also evaluates the last checkpoint of each run in Gymnasium's
@@ -55,8 +56,10 @@ class EvalArgs:
 def _sampling_value(field: str, value: str):
     kind = SAMPLING_FIELDS[field]
     try:
+        if kind == "bool":
+            return {"true": True, "false": False}[value.lower()]
         return {"int": int, "float": float}.get(kind, str)(value)
-    except ValueError:
+    except (KeyError, ValueError):
         raise ConfigError(f"sampling.{field}={value!r}: expected {kind}") from None
 
 

@@ -20,7 +20,8 @@ set aside. On CPU the policy's cost is linear in the batch, and a batch of mostl
 was paying for the longest one (a hopper at 100k steps: mean length 204 of a 1000-step loop).
 Every episode draws its own random stream (`fold_in(episode key, t)`, vmapped per episode), so
 which batch it runs in does not change its actions: with or without compaction, and on 1 or N
-devices, the same episodes.
+devices, the same episodes. `sampling.episode_noise` passes the episode key itself at every
+step instead: the policy's noise is drawn once per episode.
 
 NaN guard: a step whose observation or reward is not finite (a simulator blow-up) ends that
 episode; its reward is dropped and it is counted in `blown_up`.
@@ -151,6 +152,7 @@ def make_evaluator(
     if sizes[0] != episodes or any(b >= a for a, b in zip(sizes[:-1], sizes[1:], strict=True)):
         raise ValueError(f"stages {sizes}: must start at {episodes} episodes and shrink")
     per_episode = _per_episode(act_fn, sampling)
+    frozen = bool(sampling is not None and sampling.episode_noise)  # one key per episode
     policies = {n: _blocked(per_episode, n, policy_block, shards, constrain) for n in sizes}
 
     def evaluate(agent_state, key: jax.Array) -> dict[str, jax.Array]:
@@ -180,7 +182,7 @@ def make_evaluator(
             def body(carry):
                 t, (s, ret, alive, length, blown, flip, idx, keys), xy = carry
                 obs = jnp.where(alive[:, None], s.obs, 0.0)
-                step_keys = jax.vmap(jax.random.fold_in, (0, None))(keys, t)
+                step_keys = keys if frozen else jax.vmap(jax.random.fold_in, (0, None))(keys, t)
                 a = policy(agent_state, obs, step_keys)
                 a = jnp.where(alive[:, None], jnp.clip(a, -1.0, 1.0), 0.0)
                 ns = step(s, a)

@@ -41,13 +41,17 @@ def gym_rollouts(
     key = jax.random.PRNGKey(seed)
     obs, _ = env.reset(seed=seed)
     np.asarray(policy(agent_state, np.asarray(obs, np.float32), key))  # compile outside the clock
+    frozen = bool(sampling is not None and sampling.episode_noise)  # one key per episode
     returns, lengths, blown, steps = [], [], 0, 0
     t0 = time.perf_counter()
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
         ret, n = 0.0, 0
-        while True:
+        if frozen:
             key, k = jax.random.split(key)
+        while True:
+            if not frozen:
+                key, k = jax.random.split(key)
             a = np.asarray(policy(agent_state, np.asarray(obs, np.float32), k), np.float64)
             obs, r, term, trunc, _ = env.step(np.clip(a, -1, 1))
             n += 1

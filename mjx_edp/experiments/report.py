@@ -8,6 +8,7 @@ from the summaries (measured when the cell ran), else from the committed `docs/d
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -15,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.experiments import paper
 from mjx_edp.experiments.figures import RECORD_EPISODES, TRAJECTORY_ALGOS
 from mjx_edp.experiments.tables import (
@@ -31,6 +33,9 @@ from mjx_edp.experiments.tables import (
     noise_name,
     tau_name,
 )
+
+# Summaries written before a sampler field existed hold its default.
+_DEFAULT_SAMPLING = dataclasses.asdict(SamplingConfig())
 
 DASH = "—"
 OTHER_SAMPLE = "†"  # marks a cell trained on another sample of its dataset
@@ -220,7 +225,7 @@ def protocol_section(sums: Summaries, documented: dict[str, dict] | None = None)
         )
     samplers = sorted(
         {
-            json.dumps(s.get("sampling"), sort_keys=True)
+            json.dumps(_DEFAULT_SAMPLING | s["sampling"], sort_keys=True)
             for t in ("locomotion", "antmaze")
             for s in _own(sums, t)
             if s.get("sampling")

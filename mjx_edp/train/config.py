@@ -79,6 +79,7 @@ class SamplingSection:
     eas_temperature: float = 1.0
     policy_scale: float = 1.0
     init_noise_scale: float = 1.0
+    episode_noise: bool = False  # one noise draw per evaluation episode (samplers.SamplingConfig)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -60,6 +60,7 @@ def eval_sampling(cfg: RunConfig, agent: Agent) -> SamplingConfig | None:
         eas_temperature=s.eas_temperature,
         policy_scale=s.policy_scale,
         init_noise_scale=s.init_noise_scale,
+        episode_noise=s.episode_noise,
     )
 
 
