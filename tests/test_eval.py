@@ -264,6 +264,33 @@ def test_sampler_overrides_are_applied_and_recorded(runs, tmp_path, capsys):
         batch.with_sampling(dataclasses.replace(run, config=td3bc), {"num_candidates": 1})
 
 
+def test_sampler_variants_script(runs, tmp_path, capsys):
+    """scripts/sampler_variants.py: the run's own sampler reproduces its training-time scores,
+    and freezing the noise per episode changes one sample's episodes."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "sampler_variants.py"
+    spec = importlib.util.spec_from_file_location("sampler_variants", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    _, a, _ = runs
+    out = tmp_path / "variants.json"
+    assert (
+        script.main(
+            [str(a), "--checkpoints", "40", "--variants", "eas,one,one_episode", "--out", str(out)]
+        )
+        == 0
+    )
+    rows = {r["variant"]: r for r in json.loads(out.read_text())["rows"]}
+    trained = {r["step"]: r for r in read_metrics(a) if "eval/normalized_score" in r}[40]
+    assert rows["eas"]["mean"] == pytest.approx(trained["eval/normalized_score"], rel=1e-5)
+    assert rows["one"]["per_seed"] != rows["one_episode"]["per_seed"]
+    assert "| a | 40 |" in capsys.readouterr().out
+    assert script.main([str(a), "--checkpoints", "40", "--variants", "best"]) == 2
+    assert script.main([str(tmp_path / "nothing"), "--checkpoints", "40"]) == 2
+
+
 def test_gymnasium_cross_check(runs, tmp_path):
     _, a, _ = runs
     out = tmp_path / "gym"
