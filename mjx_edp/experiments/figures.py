@@ -132,7 +132,8 @@ def draw_trajectories(r: dict[str, np.ndarray], out_dir: str | Path) -> Path:
         r["xy"].astype(np.float32),
         r["goal"],
         str(out),
-        title=f"{dataset} {ALGO_LABELS.get(algo, algo)} step {int(r['step'])} (seed 0)",
+        # two lines: one did not fit the umaze figure's width
+        title=f"{dataset} {ALGO_LABELS.get(algo, algo)}\nstep {int(r['step'])}, seed 0",
         success=r["success"],
         flipped=r["flipped"] if "flipped" in r else None,  # records from before flips counted
     )
