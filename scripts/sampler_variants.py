@@ -31,6 +31,7 @@ import time
 import jax
 import numpy as np
 
+from mjx_edp.eval import __main__ as eval_cli
 from mjx_edp.eval import batch
 from mjx_edp.train.checkpoint import CheckpointError
 from mjx_edp.train.config import ConfigError
@@ -47,7 +48,7 @@ VARIANTS = {
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("runs", nargs="+")
-    p.add_argument("--checkpoints", required=True, help="steps, comma-separated, or last")
+    p.add_argument("--checkpoints", required=True, help="all, last, or comma-separated steps")
     p.add_argument("--episodes", type=int, default=None, help="per seed (default: the runs')")
     p.add_argument("--variants", default=",".join(VARIANTS))
     p.add_argument("--backend", choices=("c", "mjx"), default=None, help="default: c on CPU")
@@ -59,10 +60,13 @@ def main(argv=None) -> int:
     if unknown:
         print(f"error: unknown variants {unknown}; choose from {list(VARIANTS)}", file=sys.stderr)
         return 2
-    ckpts = "last" if args.checkpoints == "last" else [int(s) for s in args.checkpoints.split(",")]
     backend = args.backend or ("c" if jax.default_backend() == "cpu" else "mjx")
     try:
-        loaded = [batch.load_run(r, ckpts) for r in args.runs]
+        # the eval CLI's parsing and checks of runs and checkpoints
+        given = eval_cli.parse(
+            [*(f"run={r}" for r in args.runs), f"checkpoints={args.checkpoints}"]
+        )
+        loaded = [batch.load_run(r, given.checkpoints) for r in given.runs]
         jobs = [(r, n, batch.with_sampling(r, VARIANTS[n])) for r in loaded for n in names]
     except (ConfigError, CheckpointError) as e:  # one line naming the problem
         print(f"error: {e}", file=sys.stderr)
@@ -71,7 +75,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     # One call: variants that share a program (a runtime knob: zero vs one) compile once.
     results, timing = batch.evaluate_runs([j[2] for j in jobs], episodes, args.seed, backend)
-    rows = []
+    rows, table = [], {}  # table: (run, step) -> variant -> row
     for (run, name, _), res in zip(jobs, results, strict=True):
         per_seed = np.asarray(res["scores"]).mean(-1)  # (ckpts, seeds)
         for i, step in enumerate(res["steps"]):
@@ -86,19 +90,16 @@ def main(argv=None) -> int:
                     "episodes": int(np.asarray(res["scores"])[i].size),
                 }
             )
+            table.setdefault((run.run_dir.name, int(step)), {})[name] = rows[-1]
     print(f"{episodes} episodes per seed, physics {backend}, {jax.devices()[0].device_kind}")
     print(
         f"compile {timing['compile_s']:.0f} s, run {timing['run_s']:.0f} s in {timing['programs']} programs\n"
     )
     print("| run | step | " + " | ".join(names) + " |")
     print("|---|---:|" + "---:|" * len(names))
-    for run in loaded:
-        for step in sorted({r["step"] for r in rows if r["run"] == str(run.run_dir)}):
-            cell = {
-                r["variant"]: r for r in rows if r["run"] == str(run.run_dir) and r["step"] == step
-            }
-            vals = " | ".join(f"{cell[n]['mean']:.1f} ± {cell[n]['seed_std']:.1f}" for n in names)
-            print(f"| {run.run_dir.name} | {step} | {vals} |")
+    for (run, step), cell in table.items():
+        vals = " | ".join(f"{cell[n]['mean']:.1f} ± {cell[n]['seed_std']:.1f}" for n in names)
+        print(f"| {run} | {step} | {vals} |")
     if args.out:
         doc = {
             "backend": backend,

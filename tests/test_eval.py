@@ -289,6 +289,7 @@ def test_sampler_variants_script(runs, tmp_path, capsys):
     assert "| a | 40 |" in capsys.readouterr().out
     assert script.main([str(a), "--checkpoints", "40", "--variants", "best"]) == 2
     assert script.main([str(tmp_path / "nothing"), "--checkpoints", "40"]) == 2
+    assert script.main([str(a), "--checkpoints", "forty"]) == 2  # the eval CLI's own check
 
 
 def test_gymnasium_cross_check(runs, tmp_path):
