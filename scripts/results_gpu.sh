@@ -76,15 +76,32 @@ except PlanError as e:
     sys.exit(f"results_gpu.sh: {e}")
 ' "$TABLE" "${ONLY[@]}") || exit 2
 echo "datasets: $DATASETS" | log
+# ALSO_GENERATE (env): datasets a later command will need, generated in the background on the
+# CPU cores from the start of this command, niced below the foreground's own datasets and
+# training (a warm machine keeps ~/.cache/mjx_edp for its next command; ant-maze's
+# 1M-transition datasets cost ~5x locomotion's in C physics). One already cached or in this
+# command's own list is skipped. Waited for until the budget, then stopped: the writer renames
+# only a finished file into place, so a cut one is simply absent.
+cached() { python3 -c 'import sys; from mjx_edp.data import registry; registry.locate(sys.argv[1])' "$1" 2>/dev/null; }
+BACKGROUND=() STARTED=()
+for d in ${ALSO_GENERATE:-}; do
+  case " $DATASETS " in *" $d "*) continue ;; esac
+  cached "$d" && { echo "$d: already generated" | log; continue; }
+  (nice -n 10 env JAX_PLATFORMS=cpu python3 -m mjx_edp.data generate "$d" --backend c 2>&1 \
+    | tail -n 2 | log) &
+  BACKGROUND+=($!) STARTED+=("$d")
+done
 generate() {  # generate DATASET... in parallel (a warm machine keeps its cache from the last call)
+  local pids=()
   for d in "$@"; do
-    if ! python3 -c 'import sys; from mjx_edp.data import registry; registry.locate(sys.argv[1])' \
-      "$d" 2>/dev/null; then
+    if ! cached "$d"; then
       (JAX_PLATFORMS=cpu python3 -m mjx_edp.data generate "$d" --backend c 2>&1 \
         | tail -n 2 | log) &
+      pids+=($!)
     fi
   done
-  wait
+  # these only, not the background ones
+  [ ${#pids[@]} -eq 0 ] || wait "${pids[@]}"
 }
 # medium-expert is medium then expert: generate both halves in parallel with the rest, then
 # medium-expert reuses them from the cache (`generate._cached_part`)
@@ -114,16 +131,6 @@ EOF
 }
 check_samples $DATASETS
 echo "datasets ready after $(($(date +%s) - T0)) s" | log
-# ALSO_GENERATE (env): datasets a later command will need, generated in the background on the
-# CPU cores while this command trains (a warm machine keeps ~/.cache/mjx_edp for its next
-# command; ant-maze's 1M-transition datasets cost ~5x locomotion's in C physics). Waited for
-# until the budget, then stopped: the writer renames only a finished file into place.
-BACKGROUND=()
-for d in ${ALSO_GENERATE:-}; do
-  (nice -n 10 env JAX_PLATFORMS=cpu python3 -m mjx_edp.data generate "$d" --backend c 2>&1 \
-    | tail -n 2 | log) &
-  BACKGROUND+=($!)
-done
 LEFT=$((BUDGET - ($(date +%s) - T0)))
 # Pack the finished summaries every 20 s too, so a command killed at its limit still brings
 # back every cell finished before (tar to a temporary name, then an atomic rename).
@@ -167,9 +174,7 @@ if [ ${#BACKGROUND[@]} -gt 0 ]; then
   done
   kill "${BACKGROUND[@]}" 2>/dev/null
   pkill -f "mjx_edp.data generate" 2>/dev/null
-  check_samples $(for d in $ALSO_GENERATE; do
-    python3 -c 'import sys; from mjx_edp.data import registry; registry.locate(sys.argv[1]); print(sys.argv[1])' \
-      "$d" 2>/dev/null; done)
+  check_samples $(for d in "${STARTED[@]}"; do cached "$d" && echo "$d"; done)
   echo "background generation ended after $(($(date +%s) - T0)) s" | log
 fi
 kill $PACKER 2>/dev/null

@@ -43,7 +43,7 @@ def test_bad_selections_fail_before_anything_runs(tmp_path):
 @pytest.mark.slow  # 47 s; test_bad_selections_... checks the selections' parsing in the default run
 def test_two_selections_run_side_by_side(tmp_path, monkeypatch):
     data = tmp_path / "data"
-    for name in ("hopper-medium", "hopper-medium-replay"):
+    for name in ("hopper-medium", "hopper-medium-replay", "hopper-expert"):
         write_tiny_dataset(data / f"{name}.hdf5", episodes=4, horizon=30)
     monkeypatch.setenv("MJX_EDP_DATA_DIR", str(data))
     monkeypatch.setenv("D4RL_DATASET_DIR", str(tmp_path / "no-d4rl"))
@@ -53,6 +53,8 @@ def test_two_selections_run_side_by_side(tmp_path, monkeypatch):
         "--set train.chunk=10 --set algo.hidden=[32,32] --set algo.batch_size=32 "
         "--set env.episode_length=20"
     )
+    # ALSO_GENERATE skips a dataset already cached (hopper-expert) or in the command's own list
+    monkeypatch.setenv("ALSO_GENERATE", "hopper-expert hopper-medium")
     r = run_script(
         tmp_path, "locomotion", "600", "20", "hopper-medium", "td3bc", "+",
         "hopper-medium-replay", "td3bc", extra=extra,
@@ -60,6 +62,8 @@ def test_two_selections_run_side_by_side(tmp_path, monkeypatch):
     log = r.stdout + r.stderr
     assert r.returncode == 0, log
     assert "runner 1 exit 0" in log and "runner 2 exit 0" in log
+    assert "hopper-expert: already generated" in log
+    assert "hopper-medium: already generated" not in log and "background generation" not in log
     assert "[1] [1/1] locomotion/hopper-medium__td3bc: done" in log
     assert "[2] [1/1] locomotion/hopper-medium-replay__td3bc: done" in log
     with tarfile.open(tmp_path / "out" / "metrics.tar.gz") as tar:
