@@ -146,6 +146,30 @@ def test_episode_noise_draws_the_policy_noise_once_per_episode():
             np.testing.assert_allclose(out["returns"][long], expected, rtol=1e-6)
 
 
+def test_gym_check_episode_noise_keeps_one_key_per_episode():
+    """The Gymnasium cross-check honours `episode_noise` the same way: one key per episode."""
+    from mjx_edp.diffusion.samplers import SamplingConfig
+    from mjx_edp.eval.gym_check import gym_rollouts
+
+    seen = []
+
+    def act(state, obs, key, sampling):  # a random action, recorded on the host at every call
+        a = jax.random.uniform(key, (obs.shape[0], 3), minval=-0.1, maxval=0.1)
+        jax.debug.callback(lambda x: seen.append(np.asarray(x)[0]), a)
+        return a
+
+    for frozen in (True, False):
+        seen.clear()
+        sampling = SamplingConfig(episode_noise=frozen)
+        out = gym_rollouts("hopper", 4, act, None, sampling, episodes=3, seed=1)
+        assert list(out["lengths"]) == [4, 4, 4]
+        steps = np.asarray(seen[1:])  # seen[0]: the call that compiles, outside the episodes
+        per_episode = steps.reshape(3, 4, 3)
+        same = np.all(per_episode == per_episode[:, :1], axis=(1, 2))
+        assert same.all() if frozen else not same.any()
+        assert len({tuple(e[0]) for e in per_episode}) == 3  # episodes still differ
+
+
 class FlippingEnv(CountingEnv):
     """CountingEnv with the ant-maze `upside_down` metric: on at step 1 for episode id 2, and
     for every episode one step after it ended (the evaluator must not count that)."""
