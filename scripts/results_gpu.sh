@@ -88,7 +88,7 @@ for d in ${ALSO_GENERATE:-}; do
   case " $DATASETS " in *" $d "*) continue ;; esac
   cached "$d" && { echo "$d: already generated" | log; continue; }
   (nice -n 10 env JAX_PLATFORMS=cpu python3 -m mjx_edp.data generate "$d" --backend c 2>&1 \
-    | tail -n 2 | log) &
+    | tail -n 2 | log; echo "$d: background generation ended after $(($(date +%s) - T0)) s" | log) &
   BACKGROUND+=($!) STARTED+=("$d")
 done
 generate() {  # generate DATASET... in parallel (a warm machine keeps its cache from the last call)
@@ -96,7 +96,7 @@ generate() {  # generate DATASET... in parallel (a warm machine keeps its cache 
   for d in "$@"; do
     if ! cached "$d"; then
       (JAX_PLATFORMS=cpu python3 -m mjx_edp.data generate "$d" --backend c 2>&1 \
-        | tail -n 2 | log) &
+        | tail -n 2 | log; echo "$d: generated after $(($(date +%s) - T0)) s" | log) &
       pids+=($!)
     fi
   done
