@@ -8,7 +8,8 @@
 #    is deterministic per recipe, seed and floating point; a policy run on the GPU gave another
 #    sample in session 10, see docs/RESULTS.md);
 # 2. runs `python -m mjx_edp.experiments run TABLE --steps STEPS --time-budget SECONDS` (datasets
-#    of one env and algorithm in one program: the runner's default on a GPU);
+#    of one env and algorithm in one program: the runner's default on a GPU) as soon as the
+#    selection's own datasets are there, with the budget then left;
 # 3. writes $OUT/metrics.tar.gz (results/metrics/: every finished cell's summary - untar it in the
 #    repository root and commit) and $OUT/results.log. A cell the budget cut is lost with the
 #    machine (its checkpoints are too large to bring back): size ONLY to what fits.
@@ -64,17 +65,21 @@ if [ ${#SELECTIONS[@]} -gt 1 ]; then
     [ -z "${sel// /}" ] && { echo "an empty selection between '+'s would run the whole table" >&2; exit 2; }
   done
 fi
-DATASETS=$(python3 -c '
+# one line per selection: the datasets its cells need
+SEL_DATASETS=$(python3 -c '
 import sys
 from mjx_edp.experiments.tables import PlanError, select
 sels = [[]]
 for a in sys.argv[2:]:
     sels.append([]) if a == "+" else sels[-1].append(a)
 try:
-    print(" ".join(sorted({c.dataset for sel in sels for c in select(sys.argv[1], sel)})))
+    for sel in sels:
+        print(" ".join(sorted({c.dataset for c in select(sys.argv[1], sel)})))
 except PlanError as e:
     sys.exit(f"results_gpu.sh: {e}")
 ' "$TABLE" "${ONLY[@]}") || exit 2
+DATASETS=$(echo $SEL_DATASETS | tr ' ' '\n' | sort -u | tr '\n' ' ')
+DATASETS=${DATASETS% }
 echo "datasets: $DATASETS" | log
 # ALSO_GENERATE (env): datasets a later command will need, generated in the background on the
 # CPU cores from the start of this command, niced below the foreground's own datasets and
@@ -112,8 +117,6 @@ for d in $DATASETS; do
     *) FIRST+=("$d") ;;
   esac
 done
-generate $(printf '%s\n' "${FIRST[@]}" | sort -u)
-[ ${#SECOND[@]} -gt 0 ] && generate "${SECOND[@]}"
 check_samples() {  # check_samples DATASET...: is each docs/datasets.md's sample (`report.sample_id`)?
   JAX_PLATFORMS=cpu python3 - "$@" <<'EOF' 2>&1 | log
 import sys
@@ -129,9 +132,16 @@ for name in sys.argv[1:]:
           + ("the same sample" if same else "ANOTHER SAMPLE than docs/datasets.md"))
 EOF
 }
-check_samples $DATASETS
-echo "datasets ready after $(($(date +%s) - T0)) s" | log
-LEFT=$((BUDGET - ($(date +%s) - T0)))
+# The foreground datasets generate in one background job; each runner starts as soon as its own
+# selection's datasets are there (a selection whose datasets are cached, or quick to make, trains
+# while another's are still generating), with what is left of the budget then.
+(
+  generate $(printf '%s\n' "${FIRST[@]}" | sort -u)
+  [ ${#SECOND[@]} -gt 0 ] && generate "${SECOND[@]}"
+  check_samples $DATASETS
+  echo "datasets ready after $(($(date +%s) - T0)) s" | log
+) &
+GENERATOR=$!
 # Pack the finished summaries every 20 s too, so a command killed at its limit still brings
 # back every cell finished before (tar to a temporary name, then an atomic rename).
 pack() {
@@ -148,25 +158,37 @@ PACKER=$!
 # the other programs' training and evaluation, which the GPU time-slices. Memory is allocated as
 # needed (no preallocation) so that the processes fit side by side. Each projects its own pace
 # (--ephemeral) as it goes, the others included.
-run_selection() {  # run_selection K [WORD...]: one runner process, its lines tagged [K]
-  local k=$1
-  shift
+run_selection() {  # run_selection K DATASETS [WORD...]: one runner process, its lines tagged [K]
+  local k=$1 datasets=$2
+  shift 2
   local only=()
   [ $# -gt 0 ] && only=(--only "$@")
+  # wait for this selection's datasets (or for the generator to give up: the runner then reports
+  # the missing dataset as its cells' failure)
+  local d missing=1
+  while [ -n "$missing" ]; do
+    missing=""
+    for d in $datasets; do cached "$d" || { missing=$d; break; }; done
+    [ -n "$missing" ] && { kill -0 "$GENERATOR" 2>/dev/null || break; sleep 5; }
+  done
+  local left=$((BUDGET - ($(date +%s) - T0)))
+  echo "runner${k:+ $k} starts after $(($(date +%s) - T0)) s (budget left ${left} s)" | log
   python3 -m mjx_edp.experiments run "$TABLE" --steps "$STEPS" "${only[@]}" \
     --root "${RUNS_ROOT:-$HOME/.cache/mjx_edp/runs}" \
-    --time-budget "$LEFT" --ephemeral --no-progress $DEFERRED_ARG ${EXTRA:-} 2>&1 \
+    --time-budget "$left" --ephemeral --no-progress $DEFERRED_ARG ${EXTRA:-} 2>&1 \
     | if [ ${#SELECTIONS[@]} -gt 1 ]; then sed -u "s/^/[$k] /"; else cat; fi | log
   echo "runner${k:+ $k} exit ${PIPESTATUS[0]} after $(($(date +%s) - T0)) s" | log
 }
 [ ${#SELECTIONS[@]} -gt 1 ] && export XLA_PYTHON_CLIENT_PREALLOCATE=false
 RUNNERS=()
+mapfile -t SEL_LINES <<<"$SEL_DATASETS"
 for k in "${!SELECTIONS[@]}"; do
   # shellcheck disable=SC2086  # a selection is words
-  run_selection "$([ ${#SELECTIONS[@]} -gt 1 ] && echo $((k + 1)))" ${SELECTIONS[$k]} &
+  run_selection "$([ ${#SELECTIONS[@]} -gt 1 ] && echo $((k + 1)))" "${SEL_LINES[$k]}" ${SELECTIONS[$k]} &
   RUNNERS+=($!)
 done
 wait "${RUNNERS[@]}"
+wait "$GENERATOR" 2>/dev/null
 if [ ${#BACKGROUND[@]} -gt 0 ]; then
   alive() { for p in "${BACKGROUND[@]}"; do kill -0 "$p" 2>/dev/null && return 0; done; return 1; }
   while [ $(($(date +%s) - T0)) -lt "$BUDGET" ] && alive; do
