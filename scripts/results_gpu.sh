@@ -78,8 +78,7 @@ try:
 except PlanError as e:
     sys.exit(f"results_gpu.sh: {e}")
 ' "$TABLE" "${ONLY[@]}") || exit 2
-DATASETS=$(echo $SEL_DATASETS | tr ' ' '\n' | sort -u | tr '\n' ' ')
-DATASETS=${DATASETS% }
+DATASETS=$(echo $SEL_DATASETS | tr ' ' '\n' | sort -u | xargs)
 echo "datasets: $DATASETS" | log
 # ALSO_GENERATE (env): datasets a later command will need, generated in the background on the
 # CPU cores from the start of this command, niced below the foreground's own datasets and
@@ -88,6 +87,7 @@ echo "datasets: $DATASETS" | log
 # command's own list is skipped. Waited for until the budget, then stopped: the writer renames
 # only a finished file into place, so a cut one is simply absent.
 cached() { python3 -c 'import sys; from mjx_edp.data import registry; registry.locate(sys.argv[1])' "$1" 2>/dev/null; }
+all_cached() { local d; for d in "$@"; do cached "$d" || return 1; done; }
 BACKGROUND=() STARTED=()
 for d in ${ALSO_GENERATE:-}; do
   case " $DATASETS " in *" $d "*) continue ;; esac
@@ -165,12 +165,7 @@ run_selection() {  # run_selection K DATASETS [WORD...]: one runner process, its
   [ $# -gt 0 ] && only=(--only "$@")
   # wait for this selection's datasets (or for the generator to give up: the runner then reports
   # the missing dataset as its cells' failure)
-  local d missing=1
-  while [ -n "$missing" ]; do
-    missing=""
-    for d in $datasets; do cached "$d" || { missing=$d; break; }; done
-    [ -n "$missing" ] && { kill -0 "$GENERATOR" 2>/dev/null || break; sleep 5; }
-  done
+  until all_cached $datasets || ! kill -0 "$GENERATOR" 2>/dev/null; do sleep 5; done
   local left=$((BUDGET - ($(date +%s) - T0)))
   echo "runner${k:+ $k} starts after $(($(date +%s) - T0)) s (budget left ${left} s)" | log
   python3 -m mjx_edp.experiments run "$TABLE" --steps "$STEPS" "${only[@]}" \
