@@ -16,7 +16,10 @@
 # DEFERRED=1 (the default) passes --deferred-eval: the training group only checkpoints, then all
 # its checkpoints are evaluated in one batched program (the same scores; on an H200 the loop's
 # evaluations were 172 of TD3+BC's 224 s, while one EAS cell's 3000 episodes took 22 s). The
-# budget projection sees only the training: leave the batched evaluation's time inside SECONDS.
+# budget projection sees only the training, so each runner gets the budget left less EVAL_RESERVE
+# seconds (env; default 120 with DEFERRED=1, else 0): the batched evaluation's compile and run
+# after the training (ant-maze 6-run programs 108-138 s on an H200, session 34; walker2d's 9-run
+# 67 s). A group that could not evaluate in time stops early, freeing the GPU for the others.
 # Measured on one H100 (session 11, 100k steps x 3 seeds, deferred evaluation, warm cache): a
 # TD3+BC row of 3 datasets 1:42 in all (on an H200 with the loop's evaluations: 5:00); an EDP-TD3
 # row of 2 datasets 3:17-3:26, EDP-IQL 2:46; one dataset's 8 ablation cells 1:33 (hopper) - 1:59
@@ -49,6 +52,7 @@ export PYTHONUNBUFFERED=1
 # GPU: `benchmarks/run_gpu.sh cache`, not yet run).
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$HOME/.cache/mjx_edp/jax_cache}
 DEFERRED_ARG=$([ "${DEFERRED:-1}" = 1 ] && echo --deferred-eval)
+EVAL_RESERVE=${EVAL_RESERVE:-$([ "${DEFERRED:-1}" = 1 ] && echo 120 || echo 0)}
 nvidia-smi -L || true
 log() { grep --line-buffered -v warp | tee -a "$OUT/results.log"; }
 T0=$(date +%s)
@@ -166,8 +170,10 @@ run_selection() {  # run_selection K DATASETS [WORD...]: one runner process, its
   # wait for this selection's datasets (or for the generator to give up: the runner then reports
   # the missing dataset as its cells' failure)
   until all_cached $datasets || ! kill -0 "$GENERATOR" 2>/dev/null; do sleep 5; done
-  local left=$((BUDGET - ($(date +%s) - T0)))
-  echo "runner${k:+ $k} starts after $(($(date +%s) - T0)) s (budget left ${left} s)" | log
+  local left=$((BUDGET - ($(date +%s) - T0) - EVAL_RESERVE))
+  [ "$left" -lt 0 ] && left=0  # the runner then starts nothing and says so
+  echo "runner${k:+ $k} starts after $(($(date +%s) - T0)) s" \
+    "(training budget ${left} s, ${EVAL_RESERVE} s more kept for the evaluation)" | log
   python3 -m mjx_edp.experiments run "$TABLE" --steps "$STEPS" "${only[@]}" \
     --root "${RUNS_ROOT:-$HOME/.cache/mjx_edp/runs}" \
     --time-budget "$left" --ephemeral --no-progress $DEFERRED_ARG ${EXTRA:-} 2>&1 \
