@@ -19,8 +19,9 @@
 # budget projection sees only the training, so each runner gets the budget left less EVAL_RESERVE
 # seconds (env; default 120 with DEFERRED=1, else 0): the batched evaluation's compile and run
 # after the training (ant-maze 6-run programs 108-138 s on an H200, session 34; walker2d's 9-run
-# 67 s; but 197 s on an H100 while another runner shared it, session 36: raise it for a `+`
-# command whose training would end near the budget). A group that could not evaluate in time
+# 67 s; 101 s for a 3-run one alone on an H100, session 37; but 197-257 s on an H100 while another
+# runner shared it, sessions 36-37, and 260-315 s with three others, session 37: raise it for a
+# `+` command whose training would end near the budget). A group that could not evaluate in time
 # stops early, freeing the GPU for the others.
 # Measured on one H100 (session 11, 100k steps x 3 seeds, deferred evaluation, warm cache): a
 # TD3+BC row of 3 datasets 1:42 in all (on an H200 with the loop's evaluations: 5:00); an EDP-TD3
