@@ -288,6 +288,7 @@ def test_sampler_overrides_are_applied_and_recorded(runs, tmp_path, capsys):
         batch.with_sampling(dataclasses.replace(run, config=td3bc), {"num_candidates": 1})
 
 
+@pytest.mark.slow  # a diagnostic script over the eval CLI's sampler overrides, tested above
 def test_sampler_variants_script(runs, tmp_path, capsys):
     """scripts/sampler_variants.py: the run's own sampler reproduces its training-time scores,
     and freezing the noise per episode changes one sample's episodes."""
@@ -338,7 +339,10 @@ def _cli(args, cwd):
     )
 
 
-def test_missing_and_corrupt_checkpoints_fail_cleanly(runs, tmp_path):
+def test_missing_and_corrupt_checkpoints_fail_cleanly(runs, tmp_path, capsys):
+    """Each bad input ends in exit status 2 and a one-line error naming it; the damaged checkpoint
+    runs through `python -m mjx_edp.eval` itself, the other cases in-process (the same `main`,
+    without a subprocess's 5 s of imports each)."""
     _, a, _ = runs
     broken = tmp_path / "broken"
     shutil.copytree(a, broken)
@@ -356,10 +360,16 @@ def test_missing_and_corrupt_checkpoints_fail_cleanly(runs, tmp_path):
         (["colour=red"], "unknown key"),
     ]
     for args, message in cases:
-        r = _cli([*args, f"out={tmp_path / 'out'}"], tmp_path)
-        assert r.returncode == 2, (args, r.stderr[-2000:])
-        assert "Traceback" not in r.stderr + r.stdout, args
-        assert message in r.stderr, (args, r.stderr[-2000:])
+        if message == "damaged":
+            r = _cli([*args, f"out={tmp_path / 'out'}"], tmp_path)
+            code, err = r.returncode, r.stderr
+            assert "Traceback" not in r.stderr + r.stdout, args
+        else:
+            capsys.readouterr()
+            code = eval_cli.main([*args, f"out={tmp_path / 'out'}"])
+            err = capsys.readouterr().err
+        assert code == 2, (args, err[-2000:])
+        assert message in err and err.startswith("error: "), (args, err[-2000:])
         assert not (tmp_path / "out").exists()
 
 
