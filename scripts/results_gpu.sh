@@ -17,12 +17,12 @@
 # its checkpoints are evaluated in one batched program (the same scores; on an H200 the loop's
 # evaluations were 172 of TD3+BC's 224 s, while one EAS cell's 3000 episodes took 22 s). The
 # budget projection sees only the training, so each runner gets the budget left less EVAL_RESERVE
-# seconds (env; default 120 with DEFERRED=1, else 0): the batched evaluation's compile and run
-# after the training (ant-maze 6-run programs 108-138 s on an H200, session 34; walker2d's 9-run
-# 67 s; 101 s for a 3-run one alone on an H100, session 37; but 197-257 s on an H100 while another
-# runner shared it, sessions 36-37, and 260-315 s with three others, session 37: raise it for a
-# `+` command whose training would end near the budget). A group that could not evaluate in time
-# stops early, freeing the GPU for the others.
+# seconds (env) kept for the batched evaluation's compile and run after the training. Its default
+# with DEFERRED=1 grows with the runners sharing the GPU, from what those evaluations took: 120 s
+# alone (ant-maze 6-run programs 108-138 s on an H200, session 34; walker2d's 9-run 67 s; a 3-run
+# one 101 s on an H100, session 37), 260 s for two runners (197-257 s on an H100, sessions 36-37),
+# 320 s for three or more (260-315 s with four, session 37); 0 without DEFERRED. A group that could
+# not evaluate in time stops early, freeing the GPU for the others.
 # Measured on one H100 (session 11, 100k steps x 3 seeds, deferred evaluation, warm cache): a
 # TD3+BC row of 3 datasets 1:42 in all (on an H200 with the loop's evaluations: 5:00); an EDP-TD3
 # row of 2 datasets 3:17-3:26, EDP-IQL 2:46; one dataset's 8 ablation cells 1:33 (hopper) - 1:59
@@ -55,7 +55,6 @@ export PYTHONUNBUFFERED=1
 # GPU: `benchmarks/run_gpu.sh cache`, not yet run).
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$HOME/.cache/mjx_edp/jax_cache}
 DEFERRED_ARG=$([ "${DEFERRED:-1}" = 1 ] && echo --deferred-eval)
-EVAL_RESERVE=${EVAL_RESERVE:-$([ "${DEFERRED:-1}" = 1 ] && echo 120 || echo 0)}
 nvidia-smi -L || true
 log() { grep --line-buffered -v warp | tee -a "$OUT/results.log"; }
 T0=$(date +%s)
@@ -72,6 +71,12 @@ if [ ${#SELECTIONS[@]} -gt 1 ]; then
     [ -z "${sel// /}" ] && { echo "an empty selection between '+'s would run the whole table" >&2; exit 2; }
   done
 fi
+# the default EVAL_RESERVE (header): more runners on the GPU, slower evaluations
+if [ "${DEFERRED:-1}" != 1 ]; then DEFAULT_RESERVE=0
+elif [ ${#SELECTIONS[@]} -eq 1 ]; then DEFAULT_RESERVE=120
+elif [ ${#SELECTIONS[@]} -eq 2 ]; then DEFAULT_RESERVE=260
+else DEFAULT_RESERVE=320; fi
+EVAL_RESERVE=${EVAL_RESERVE:-$DEFAULT_RESERVE}
 # one line per selection: the datasets its cells need
 SEL_DATASETS=$(python3 -c '
 import sys

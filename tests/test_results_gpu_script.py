@@ -63,7 +63,7 @@ def test_two_selections_run_side_by_side(tmp_path, monkeypatch):
     assert r.returncode == 0, log
     assert "runner 1 exit 0" in log and "runner 2 exit 0" in log
     assert "runner 1 starts after" in log and "runner 2 starts after" in log
-    assert "120 s more kept for the evaluation" in log  # EVAL_RESERVE's default
+    assert "260 s more kept for the evaluation" in log  # EVAL_RESERVE's default for 2 runners
     assert "hopper-expert: already generated" in log
     assert "hopper-medium: already generated" not in log and "background generation" not in log
     assert "[1] [1/1] locomotion/hopper-medium__td3bc: done" in log
