@@ -164,26 +164,12 @@ def evaluate_runs(
             act = with_runtime_sampling(agent.act)
             per_policy = np.repeat(np.asarray(knobs, np.float32), sizes, axis=0)
             states = (states, jnp.asarray(per_policy))
-        mesh = parallel.make_mesh(sum(sizes), episodes, devices=devices)
-        timing["meshes"].append(dict(mesh.shape))
-        evaluate = make_evaluator(
-            env,
-            act,
-            sampling,
-            episodes,
-            record_xy,
-            policy_block=cfg.eval.policy_block,
-            mesh=mesh,
-            compact=cfg.eval.compact,
+        out, t = run_program(
+            env, act, sampling, episodes, states, keys, cfg, record_xy=record_xy, devices=devices
         )
-        states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
-        t = time.perf_counter()
-        fn = over_policies(evaluate, mesh).lower(states, keys).compile()
-        timing["compile_s"] += time.perf_counter() - t
-        t = time.perf_counter()
-        out = jax.device_get(fn(states, keys))
-        timing["run_s"] += time.perf_counter() - t
-        timing["env_steps"] += float(np.sum(out["lengths"]))
+        for k in ("compile_s", "run_s", "env_steps"):
+            timing[k] += t[k]
+        timing["meshes"] += t["meshes"]
         start = 0
         for i, n in zip(idx, sizes, strict=True):
             r = runs[i]
@@ -195,6 +181,47 @@ def evaluate_runs(
             results[i] = part
             start += n
     return results, timing
+
+
+def run_program(
+    env,
+    act: Callable,
+    sampling,
+    episodes: int,
+    states,
+    keys: jax.Array,
+    cfg: RunConfig,
+    record_xy: bool = False,
+    devices: int | None = None,
+) -> tuple[dict, dict]:
+    """One evaluation program over a leading policy axis of (`states`, `keys`), `episodes` each,
+    with `cfg.eval`'s policy blocks and compaction, split over the devices: (per-episode
+    outputs as host arrays, timing with compile and run apart)."""
+    mesh = parallel.make_mesh(int(keys.shape[0]), episodes, devices=devices)
+    evaluate = make_evaluator(
+        env,
+        act,
+        sampling,
+        episodes,
+        record_xy,
+        policy_block=cfg.eval.policy_block,
+        mesh=mesh,
+        compact=cfg.eval.compact,
+    )
+    states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
+    t = time.perf_counter()
+    fn = over_policies(evaluate, mesh).lower(states, keys).compile()
+    compile_s = time.perf_counter() - t
+    t = time.perf_counter()
+    out = jax.device_get(fn(states, keys))
+    timing = {
+        "compile_s": compile_s,
+        "run_s": time.perf_counter() - t,
+        "env_steps": float(np.sum(out["lengths"])),
+        "programs": 1,
+        "meshes": [dict(mesh.shape)],
+    }
+    return out, timing
 
 
 def policy_keys(run: RunCheckpoints, seed: int | None) -> jax.Array:

@@ -16,16 +16,13 @@ own evaluation keys, so a variant equal to the training sampler scores as traini
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import jax
 import numpy as np
 
-from mjx_edp import parallel
 from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.eval import batch
 from mjx_edp.eval import metrics as em
-from mjx_edp.eval.evaluator import make_evaluator, over_policies
 from mjx_edp.train import checkpoint as ck
 from mjx_edp.train.config import RunConfig
 from mjx_edp.train.setup import build_agent, build_env, eval_sampling
@@ -101,33 +98,9 @@ def evaluate_with_sampling(
     env = build_env(cfg, backend=backend or default_backend())
     states = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), run.states)
     keys = batch.policy_keys(run, None)
-    n = int(keys.shape[0])
-    mesh = parallel.make_mesh(n, episodes)
-    evaluate = make_evaluator(
-        env,
-        agent.act,
-        sampling,
-        episodes,
-        policy_block=cfg.eval.policy_block,
-        mesh=mesh,
-        compact=cfg.eval.compact,
-    )
-    states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
-    t = time.perf_counter()
-    fn = over_policies(evaluate, mesh).lower(states, keys).compile()
-    compile_s = time.perf_counter() - t
-    t = time.perf_counter()
-    out = jax.device_get(fn(states, keys))
-    run_s = time.perf_counter() - t
-    shape = (len(run.steps), n // len(run.steps))
+    out, timing = batch.run_program(env, agent.act, sampling, episodes, states, keys, cfg)
+    shape = (len(run.steps), int(keys.shape[0]) // len(run.steps))
     returns = np.asarray(out["returns"]).reshape(shape + (episodes,))
-    timing = {
-        "compile_s": compile_s,
-        "run_s": run_s,
-        "env_steps": float(np.sum(out["lengths"])),
-        "programs": 1,
-        "meshes": [dict(mesh.shape)],
-    }
     return em.episode_scores(cfg.env.name, returns), timing
 
 
