@@ -351,16 +351,17 @@ def test_missing_and_corrupt_checkpoints_fail_cleanly(runs, tmp_path, capsys):
             f.write_bytes(b"garbage")
     empty = tmp_path / "empty"
     shutil.copytree(a, empty, ignore=shutil.ignore_patterns("checkpoints"))
+    # (arguments, message, through a subprocess)
     cases = [
-        ([f"run={tmp_path / 'nowhere'}"], "no such run directory"),
-        ([f"run={empty}"], "has no checkpoints"),
-        ([f"run={a}", "checkpoints=999"], "no checkpoint at step(s) [999]"),
-        ([f"run={broken}"], "damaged"),
-        ([f"run={a}", "episodes=zero"], "expected an integer"),
-        (["colour=red"], "unknown key"),
+        ([f"run={tmp_path / 'nowhere'}"], "no such run directory", False),
+        ([f"run={empty}"], "has no checkpoints", False),
+        ([f"run={a}", "checkpoints=999"], "no checkpoint at step(s) [999]", False),
+        ([f"run={broken}"], "damaged", True),
+        ([f"run={a}", "episodes=zero"], "expected an integer", False),
+        (["colour=red"], "unknown key", False),
     ]
-    for args, message in cases:
-        if message == "damaged":
+    for args, message, subprocess_ in cases:
+        if subprocess_:
             r = _cli([*args, f"out={tmp_path / 'out'}"], tmp_path)
             code, err = r.returncode, r.stderr
             assert "Traceback" not in r.stderr + r.stdout, args
