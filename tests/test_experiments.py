@@ -292,18 +292,18 @@ def test_time_budget_stops_cleanly(iql_run):
                  *[a for k, v in TINY for a in ("--set", f"{k}={json.dumps(v)}")]]) == 3  # fmt: skip
 
 
-def test_ephemeral_budget_stops_a_run_that_cannot_finish(iql_run, monkeypatch):
-    """--ephemeral: from the pace between its first two checkpoints, a run projected to end past
+def test_stop_early_budget_stops_a_run_that_cannot_finish(iql_run, monkeypatch):
+    """--stop-early: from the pace between its first two checkpoints, a run projected to end past
     the budget stops at the second one; one that fits goes on; a finished one is never stopped."""
     s, cell, *_ = iql_run
     cfg = runner.train_config(cell, dataclasses.replace(s, steps=100))  # checkpoints every 20
     clock = iter([100.0, 110.0, 200.0, 210.0, 220.0])
     monkeypatch.setattr(runner.time, "perf_counter", lambda: next(clock))
-    late = runner._budget_hook(cfg, 130.0, None, ephemeral=True)
+    late = runner._budget_hook(cfg, 130.0, None, stop_early=True)
     late(20)  # t=100: the first checkpoint, nothing to project from
     with pytest.raises(runner._OutOfTime, match="past the time budget"):
         late(40)  # t=110: 10 s per 20 steps, 60 steps to go -> ends at 140 > 130
-    fits = runner._budget_hook(cfg, 260.0, None, ephemeral=True)
+    fits = runner._budget_hook(cfg, 260.0, None, stop_early=True)
     fits(20)  # t=200
     fits(40)  # t=210: 30 s to go -> 240 < 260
     fits(100)  # t=220: the end (never stopped there)

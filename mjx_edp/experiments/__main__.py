@@ -1,10 +1,13 @@
-"""`python -m mjx_edp.experiments run TABLE ...` and `python -m mjx_edp.experiments report`.
+"""`python -m mjx_edp.experiments run TABLE ...`, `... collect` and `... report`.
 
     run TABLE [--steps N] [--seeds 3] [--episodes 100] [--eval-every 10000]
               [--only DATASET_OR_ALGO ...] [--root runs/experiments] [--metrics results/metrics]
               [--set KEY=VALUE ...] [--generate] [--generate-backend c|mjx]
-              [--time-budget SECONDS [--ephemeral]] [--dry-run] [--no-progress]
-              [--group-datasets | --no-group-datasets] [--deferred-eval]
+              [--time-budget SECONDS [--stop-early] [--eval-reserve SECONDS]]
+              [--dry-run] [--no-progress] [--group-datasets | --no-group-datasets]
+              [--deferred-eval [--final-episodes N] [--one-sample]] [--detach]
+    collect   [--root runs/experiments] [--metrics results/metrics] [--out DIR]
+              [--wait SECONDS] [--lines 15] [--checkpoints [--max-checkpoint-mb MB]]
     report    [--metrics results/metrics] [--out docs/RESULTS.md] [--figures docs/results]
               [--trajectories RUN_DIR ...] [--trajectory-episodes 10]
 
@@ -14,14 +17,25 @@ run; `--dry-run` only prints what it would do. `--set` overrides any RunConfig k
 cell (`--set train.chunk=500 --set algo.hidden=[64,64]`), recorded in the summaries.
 `--time-budget` ends a command with a wall-clock limit cleanly: no cell starts after it, and a
 training run stops right after its next checkpoint, so the same command resumes there; with
-`--ephemeral` (a lent machine whose run directories die with the command) it stops as soon as its
-projected end, from its pace between checkpoints, passes the budget. Exit
+`--stop-early` (run directories on a scratch disk that does not outlive the command) it stops
+as soon as its projected end, from its pace between checkpoints, passes the budget. Exit
 status: 0 all done, 1 some cells not run (missing data, a diverged run), 2 a bad argument,
 3 stopped by the time budget (run it again).
 
 `--group-datasets` trains the pending cells of one env and algorithm (the datasets of a row of the
 table) in one compiled program, each in its own run directory (`runner` module doc); on by
 default where JAX runs on an accelerator, off on CPU.
+
+`--deferred-eval` trains with checkpoints only and then evaluates all of them in one batched
+program; `--eval-reserve` keeps that many seconds of the time budget for it. The long-run
+protocol: `--episodes 10 --final-episodes 100` evaluates every checkpoint with 10 episodes but
+the last 10 (the ones RAT averages) with 100, and `--one-sample` evaluates each diffusion
+checkpoint once more with one sample (num_candidates=1, no EAS).
+
+`--detach` starts the run in its own process session and returns at once; `collect` then says
+which detached runs are still going, shows the end of their logs and, with `--out`, packs the
+summaries (`metrics.tar.gz`), the logs and, with `--checkpoints`, each finished cell's last
+checkpoint (`mjx_edp.experiments.detach`). Its exit status is 4 while a run is still going.
 
 `all` runs every table with each evaluation cell right after its training cell, while that
 run's checkpoints are surely on the machine.
@@ -74,10 +88,17 @@ def _parser() -> argparse.ArgumentParser:
         help="start no cell after it; stop a training run at its next checkpoint past it",
     )
     r.add_argument(
-        "--ephemeral",
+        "--stop-early",
         action="store_true",
-        help="run directories are lost when the command ends (a lent machine): stop a training "
-        "run as soon as its projected end passes --time-budget",
+        help="stop a training run as soon as its projected end passes --time-budget (for run "
+        "directories that do not outlive the command)",
+    )
+    r.add_argument(
+        "--eval-reserve",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="with --deferred-eval: seconds of --time-budget kept for the evaluation after training",
     )
     r.add_argument(
         "--group-datasets",
@@ -91,6 +112,31 @@ def _parser() -> argparse.ArgumentParser:
         help="train with checkpoints only, then evaluate them all in one batched program "
         "(the same scores; fewer, larger programs, for a GPU)",
     )
+    r.add_argument(
+        "--final-episodes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --deferred-eval: N episodes for each of the last 10 evaluations (RAT's window)",
+    )
+    r.add_argument(
+        "--one-sample",
+        action="store_true",
+        help="with --deferred-eval: also evaluate diffusion checkpoints with num_candidates=1",
+    )
+    r.add_argument(
+        "--detach",
+        action="store_true",
+        help="run in the background (own process session, output to <root>/jobs/); see collect",
+    )
+    c = sub.add_parser("collect", help="report detached runs and pack what they wrote")
+    c.add_argument("--root", default="runs/experiments")
+    c.add_argument("--metrics", default="results/metrics")
+    c.add_argument("--out", default=None, metavar="DIR")
+    c.add_argument("--wait", type=float, default=0.0, metavar="SECONDS")
+    c.add_argument("--lines", type=int, default=15)
+    c.add_argument("--checkpoints", action="store_true", help="also each cell's last checkpoint")
+    c.add_argument("--max-checkpoint-mb", type=float, default=None, metavar="MB")
     g = sub.add_parser("report", help="write docs/RESULTS.md from the summaries")
     g.add_argument("--metrics", default="results/metrics")
     g.add_argument("--out", default="docs/RESULTS.md")
@@ -110,7 +156,7 @@ def _settings(args):
             raise ExperimentError(f"--set {item!r}: expected KEY=VALUE")
         key, value = item.split("=", 1)
         overrides.append((key, as_json(value)))
-    for name in ("steps", "seeds", "episodes", "eval_every"):
+    for name in ("steps", "seeds", "episodes", "eval_every", "final_episodes"):
         v = getattr(args, name)
         if v is not None and v <= 0:
             raise ExperimentError(f"--{name.replace('_', '-')}={v}: must be positive")
@@ -126,7 +172,10 @@ def _settings(args):
         generate_backend=args.generate_backend,
         progress=not args.no_progress,
         time_budget=args.time_budget,
-        ephemeral=args.ephemeral,
+        stop_early=args.stop_early,
+        eval_reserve=args.eval_reserve,
+        final_episodes=args.final_episodes,
+        one_sample=args.one_sample,
         group_datasets=args.group_datasets,
         deferred_eval=args.deferred_eval,
     )
@@ -138,6 +187,16 @@ def cmd_run(args) -> int:
 
     cells = select(args.table, args.only)
     settings = _settings(args)
+    if args.detach and not args.dry_run:
+        from mjx_edp.experiments import detach
+
+        argv = [a for a in args.argv if a != "--detach"]
+        job = detach.start(argv, args.root)
+        print(
+            f"started job {job['job']} (pid {job['pid']}), log {job['log']}; see it with: "
+            f"python -m mjx_edp.experiments collect --root {args.root} --metrics {args.metrics}"
+        )
+        return 0
     if args.dry_run:
         print(runner.describe_plan(runner.plan(cells, settings), settings))
         return 0
@@ -184,8 +243,24 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_collect(args) -> int:
+    from mjx_edp.experiments import detach
+
+    return detach.collect(
+        args.root,
+        args.metrics,
+        args.out,
+        lines=args.lines,
+        wait=args.wait,
+        checkpoints=args.checkpoints,
+        max_mb=args.max_checkpoint_mb,
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
+    args.argv = argv
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     for noisy in ("absl", "jax", "orbax"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
@@ -195,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
     from mjx_edp.train.config import ConfigError
 
     try:
-        return cmd_run(args) if args.command == "run" else cmd_report(args)
+        commands = {"run": cmd_run, "collect": cmd_collect, "report": cmd_report}
+        return commands[args.command](args)
     except (PlanError, ExperimentError, ConfigError, CheckpointError, DatasetError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

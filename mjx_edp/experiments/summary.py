@@ -263,8 +263,25 @@ def train_summary(
         cost = train_cost(run_dir, deferred)
     h = np.asarray(history, np.float64).reshape(len(steps), -1)
     cfg_dict = cfg.to_dict()
+    extra = {}
+    if deferred is not None:
+        # the episodes of the RAT window's evaluations, where they differ from `episodes`
+        final = {n for x, n in deferred.get("episodes", {}).items() if x in steps[-em.RAT_WINDOW :]}
+        if final and final != {int(cfg.eval.episodes)}:
+            extra["final_episodes"] = int(max(final))
+        one = deferred.get("one_sample")
+        if one is not None:
+            o = np.asarray(one["history"], np.float64).reshape(len(one["steps"]), -1)
+            extra["one_sample"] = {
+                "sampling_overrides": {"num_candidates": 1},
+                "eval_steps": one["steps"],
+                "eval_per_seed": o.tolist(),
+                "rat": seed_stats(em.rat(o)),
+                "oms": seed_stats(em.oms(o)),
+            }
     return {
         **_common(cell, cfg_dict, sampling),
+        **extra,
         "episodes": int(cfg.eval.episodes),
         "eval_steps": steps,
         "eval_per_seed": h.tolist(),  # (evaluations, seeds)

@@ -1,0 +1,174 @@
+"""The long-run tooling of `python -m mjx_edp.experiments`: the evaluation protocol of a
+paper-length run (few episodes per evaluation, many for the RAT window, one more evaluation
+with one sample), a run that stops early against its time budget, and a detached run
+collected later with its summaries and last checkpoints."""
+
+from __future__ import annotations
+
+import json
+import tarfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_train_support import write_tiny_dataset
+
+from mjx_edp.eval import metrics as em
+from mjx_edp.experiments import detach, runner, tables
+from mjx_edp.experiments import summary as sm
+from mjx_edp.experiments.__main__ import main
+
+TINY = (
+    ("train.chunk", 10),
+    ("algo.hidden", [32, 32]),
+    ("algo.batch_size", 32),
+    ("env.episode_length", 20),
+    ("sampling.num_candidates", 4),
+    ("sampling.nfe", 3),
+)
+
+
+@pytest.fixture(scope="module")
+def long_run(tmp_path_factory):
+    """EDP-TD3 and diffusion BC on tiny hopper-medium data, 120 steps evaluated every 10 (12
+    evaluations: two more than RAT's window), 2 episodes each but 5 for the last 10, and once
+    more with one sample: one grouped program, deferred evaluation."""
+    root = tmp_path_factory.mktemp("long")
+    write_tiny_dataset(root / "data" / "hopper-medium.hdf5", episodes=8, horizon=40)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MJX_EDP_DATA_DIR", str(root / "data"))
+        mp.setenv("D4RL_DATASET_DIR", str(root / "no-d4rl"))
+        mp.setenv("MINARI_DATASETS_PATH", str(root / "no-minari"))
+        s = runner.Settings(
+            steps=120,
+            seeds=2,
+            episodes=2,
+            eval_every=10,
+            root=str(root / "runs"),
+            metrics=str(root / "metrics"),
+            overrides=TINY,
+            progress=False,
+            group_datasets=True,
+            deferred_eval=True,
+            final_episodes=5,
+            one_sample=True,
+        )
+        cells = tables.select("locomotion", ["hopper-medium", "edp_td3", "diffusion_bc"])
+        out = runner.run(cells, s, echo=lambda _: None)
+        yield root, s, cells, out
+
+
+def test_episode_plan_splits_the_rat_window():
+    cfg = runner.train_config(
+        tables.select("locomotion", ["hopper-medium", "td3bc"])[0],
+        runner.Settings(steps=150, eval_every=10, episodes=10, deferred_eval=True),
+    )
+    steps = runner.eval_steps(cfg)
+    plan = runner.episode_plan(cfg, steps, 100)
+    assert plan == [(10, list(range(10, 60, 10))), (100, list(range(60, 160, 10)))]
+    assert len(plan[1][1]) == em.RAT_WINDOW
+    assert runner.episode_plan(cfg, steps, None) == [(10, steps)]
+    assert runner.episode_plan(cfg, steps[:3], 100) == [(10, steps[:3])]
+
+
+def test_long_protocol_summaries(long_run):
+    _, s, cells, out = long_run
+    assert out.done == [c.key for c in cells] and not out.failed
+    for c in cells:
+        summ = json.loads(sm.summary_path(s.metrics, c).read_text())
+        assert summ["eval_steps"] == list(range(10, 130, 10))
+        assert summ["episodes"] == 2 and summ["final_episodes"] == 5
+        # two episode counts x (EAS, one sample): four evaluation programs for both cells
+        assert summ["cost"]["deferred_eval"]["programs"] == 4
+        one = summ["one_sample"]
+        assert one["sampling_overrides"] == {"num_candidates": 1}
+        assert one["eval_steps"] == summ["eval_steps"]
+        h = np.asarray(one["eval_per_seed"])
+        assert h.shape == (12, 2) and np.isfinite(h).all()
+        assert one["rat"]["per_seed"] == pytest.approx(h[-em.RAT_WINDOW :].mean(0).tolist())
+        # one sample is another evaluation than EAS over 4 candidates
+        assert not np.allclose(h, summ["eval_per_seed"])
+
+
+def test_a_summary_with_another_protocol_conflicts(long_run):
+    root, s, cells, _ = long_run
+    import dataclasses
+
+    with pytest.raises(runner.ExperimentError, match="final episodes: 5 -> None"):
+        runner.status(cells[0], dataclasses.replace(s, final_episodes=None))
+    assert runner.status(cells[0], s).action == "done"
+
+
+def test_protocol_flags_need_deferred_evaluation(tmp_path, capsys):
+    with pytest.raises(runner.ExperimentError, match="--deferred-eval"):
+        runner.Settings(one_sample=True)
+    argv = ["run", "locomotion", "--dry-run", "--final-episodes", "100"]
+    assert main(argv + ["--root", str(tmp_path)]) == 2
+    assert "add --deferred-eval" in capsys.readouterr().err
+
+
+def test_eval_reserve_comes_off_the_training_budget(long_run, tmp_path, monkeypatch):
+    """--eval-reserve: the training group's deadline is the time budget less the reserve (the
+    deferred evaluation runs after it), and --stop-early reaches the hook."""
+    import dataclasses
+    import time
+
+    from mjx_edp.train import loop
+
+    _, s, cells, _ = long_run
+    seen = []
+    real = runner._budget_hook
+
+    def spy(cfg, deadline, on_chunk, stop_early=False):
+        seen.append((deadline, stop_early))
+        return real(cfg, deadline, on_chunk, stop_early)
+
+    class Stop(Exception):
+        pass
+
+    def no_training(cfgs, on_chunk=None):
+        raise Stop
+
+    monkeypatch.setattr(runner, "_budget_hook", spy)
+    monkeypatch.setattr(loop, "train_cells", no_training)
+    fresh = dataclasses.replace(
+        s,
+        root=str(tmp_path / "runs"),
+        metrics=str(tmp_path / "m"),
+        time_budget=1000.0,
+        eval_reserve=300.0,
+        stop_early=True,
+    )
+    t0 = time.perf_counter()
+    with pytest.raises(Stop):
+        runner.run(cells, fresh, echo=lambda _: None)
+    ((deadline, stop_early),) = seen
+    assert stop_early and deadline - t0 == pytest.approx(700.0, abs=30.0)
+
+
+def test_detached_run_and_collect(long_run, tmp_path, capsys):
+    root, s, cells, _ = long_run
+    job = detach.start(
+        ["run", "locomotion", "--dry-run", "--only", "hopper-medium", "--root", s.root],
+        s.root,
+    )
+    assert Path(job["log"]).parent == detach.jobs_dir(s.root)
+    out = tmp_path / "collected"
+    rc = detach.collect(s.root, s.metrics, out, wait=120, checkpoints=True, max_mb=50)
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert f"job {job['job']}: exited (exit 0)" in text
+    assert "hopper-medium__edp_td3" in (out / f"{job['job']}.log").read_text()
+    with tarfile.open(out / "metrics.tar.gz") as tar:
+        names = tar.getnames()
+    assert f"metrics/locomotion/{cells[0].key}.json" in names
+    for c in cells:  # each cell's last checkpoint, with the run's config, loadable again
+        with tarfile.open(out / f"locomotion__{c.key}.ckpt.tar.gz") as tar:
+            tar.extractall(tmp_path / "unpacked", filter="data")
+        from mjx_edp.eval import batch
+
+        run = batch.load_run(tmp_path / "unpacked" / c.key, "last")
+        assert run.steps == [120]
+    # a size cap leaves a checkpoint out and says so
+    assert detach.collect(s.root, s.metrics, tmp_path / "small", checkpoints=True, max_mb=1e-6) == 0
+    assert "over --max-checkpoint-mb" in capsys.readouterr().out
