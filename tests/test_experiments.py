@@ -1,4 +1,4 @@
-"""The experiment tables (issue 6): the plans cover every cell the issue names, the paper's numbers
+"""The experiment tables: the plans cover every cell of the paper's tables, the paper's numbers
 are transcribed consistently, a tiny `run` writes summaries, skips finished cells and resumes an
 interrupted one, evaluation cells (TD3+BC + EAS, C.4 ablations) re-evaluate saved checkpoints,
 the report shows measured cells and "—" for the rest, and bad names fail with the choices."""
@@ -311,7 +311,7 @@ def test_stop_early_budget_stops_a_run_that_cannot_finish(iql_run, monkeypatch):
 
 def test_evaluation_cells_run_right_after_their_group():
     """A group's evaluation cells come before the next group, not after it (a later group cut by
-    the time budget on a lent machine must not take them along)."""
+    the time budget on a scratch disk must not take them along)."""
     cells = tables.select("table6", ["hopper-medium", "hopper-medium-replay"])
     steps = [(c, runner.Status("new")) for c in tables.with_sources(cells)]
     by = {(c.dataset, c.algo): c for c, _ in steps}
@@ -571,7 +571,7 @@ def test_still_to_run_lists_the_pending_cells_as_commands():
             "table6": {"hopper-medium__td3bc_eas": summ()}}  # fmt: skip
     lines = report.pending_section(sums)
     assert lines[0].startswith(f"{total - 3} cells without a summary")
-    assert "results_gpu.sh all SECONDS 100000 SELECTION" in lines[0]
+    assert "run_cells.sh all SECONDS 100000 SELECTION" in lines[0]
     rows = [x for x in lines if x.startswith("| hopper | EDP-TD3")]
     # hopper-medium's 8 ablation cells and the other two datasets' training + ablation cells,
     # with diffusion BC's 3 (one program: report.SHARED_PROGRAM)
@@ -614,24 +614,6 @@ def test_report_of_nothing_and_dataset_table(tmp_path):
     assert "| antmaze-umaze | — | EDP-IQL | — | — | 94.2 | 98.0 |" in text
     assert "| locomotion | 0 | — | — | — | — | — |" in text  # cost
     assert text == report.render(sums, report.behaviour_scores(sums, md))  # reproducible
-
-
-def test_report_lists_superseded_cells_apart(tmp_path):
-    rat = {"mean": 6.7, "std": 1.9, "per_seed": [9.3, 5.9, 4.8]}
-    old = tmp_path / "metrics" / report.SUPERSEDED_DIR / "locomotion"
-    old.mkdir(parents=True)
-    cell = {"dataset": "hopper-medium", "algo": "edp_iql", "rat": rat, "oms": rat}
-    cell.update(steps=100000, superseded="raw rewards")
-    (old / "hopper-medium__edp_iql.json").write_text(json.dumps(cell))
-    sums = report.load_summaries(tmp_path / "metrics")
-    assert sums["locomotion"] == {}  # not in the tables: the runner runs the cell again
-    superseded = report.load_superseded(tmp_path / "metrics")
-    text = report.render(sums, {}, superseded=superseded)
-    assert "(0 of 150 cells measured)" in text
-    assert "| hopper-medium | — | EDP-IQL | — | — |" in text
-    row = "| locomotion | hopper-medium | EDP-IQL | 6.7 ± 1.9 | 6.7 ± 1.9 | 100,000 | raw rewards |"
-    assert "## Superseded cells" in text and row in text
-    assert "## Superseded cells" not in report.render(sums, {})
 
 
 def test_report_names_cells_trained_on_another_dataset_sample(tmp_path):

@@ -172,3 +172,25 @@ def test_detached_run_and_collect(long_run, tmp_path, capsys):
     # a size cap leaves a checkpoint out and says so
     assert detach.collect(s.root, s.metrics, tmp_path / "small", checkpoints=True, max_mb=1e-6) == 0
     assert "over --max-checkpoint-mb" in capsys.readouterr().out
+
+
+def test_report_shows_the_long_runs(long_run, tmp_path):
+    from mjx_edp.experiments import figures, report
+
+    _, s, cells, _ = long_run
+    long = report.load_summaries(s.metrics)
+    png = figures.learning_curves(long["locomotion"], "locomotion", tmp_path / "curves.png")
+    text = report.render({}, {}, long=long, long_figures={"locomotion": "curves.png"})
+    section = text[text.index("## Long runs") : text.index("## Protocol")]
+    assert "2 episodes per seed (5 for each of the last 10)" in section
+    for c in cells:
+        summ = json.loads(sm.summary_path(s.metrics, c).read_text())
+        row = (
+            f"| hopper-medium | — | {tables.ALGO_LABELS[c.algo]} | 120 | "
+            f"{report.ms(summ['rat'])} | {report.ms(summ['oms'])} | "
+            f"{report.ms(summ['one_sample']['rat'])} | {report.ms(summ['one_sample']['oms'])} |"
+        )
+        assert row in section
+    assert "![learning curves, locomotion, long runs](curves.png)" in section
+    assert png.is_file() and png.stat().st_size > 10_000
+    assert "no long run yet" in report.render({}, {})

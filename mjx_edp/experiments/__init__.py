@@ -1,4 +1,4 @@
-"""The paper's experiments (issue 6) on our regenerated datasets: plans, runner, report.
+"""The paper's experiments on our regenerated datasets: plans, runner, report.
 
 - `tables`: which cells each table holds (Table 5 gym / ant-maze, Table 6, C.4 ablations);
 - `paper`: the paper's D4RL numbers (Tables 4, 5, 6), for comparison only;

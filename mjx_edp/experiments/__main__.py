@@ -8,7 +8,8 @@
               [--deferred-eval [--final-episodes N] [--one-sample]] [--detach]
     collect   [--root runs/experiments] [--metrics results/metrics] [--out DIR]
               [--wait SECONDS] [--lines 15] [--checkpoints [--max-checkpoint-mb MB]]
-    report    [--metrics results/metrics] [--out docs/RESULTS.md] [--figures docs/results]
+    report    [--metrics results/metrics] [--long-metrics results/metrics_long]
+              [--out docs/RESULTS.md] [--figures docs/results]
               [--trajectories RUN_DIR ...] [--trajectory-episodes 10]
 
 TABLE: locomotion | antmaze | table6 | ablations | all (`mjx_edp.experiments.tables`). `run`
@@ -139,6 +140,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--max-checkpoint-mb", type=float, default=None, metavar="MB")
     g = sub.add_parser("report", help="write docs/RESULTS.md from the summaries")
     g.add_argument("--metrics", default="results/metrics")
+    g.add_argument("--long-metrics", default="results/metrics_long", metavar="DIR")
     g.add_argument("--out", default="docs/RESULTS.md")
     g.add_argument("--figures", default="docs/results")
     g.add_argument("--datasets-md", default="docs/datasets.md")
@@ -235,8 +237,15 @@ def cmd_report(args) -> int:
     trajs = [os.path.relpath(p, out.parent) for p in sorted(fig_dir.glob("trajectories_*.png"))]
     behaviour = report.behaviour_scores(sums, args.datasets_md)
     documented = report.documented_datasets(args.datasets_md)
-    old = report.load_superseded(args.metrics)
-    text = report.render(sums, behaviour, made, trajs, documented, old)
+    long = report.load_summaries(args.long_metrics)
+    long_made = {}
+    for family in ("locomotion", "antmaze"):
+        path = figures.learning_curves(
+            long.get(family, {}), family, fig_dir / f"learning_curves_{family}_long.png"
+        )
+        if path is not None:
+            long_made[family] = os.path.relpath(path, out.parent)
+    text = report.render(sums, behaviour, made, trajs, documented, long, long_made)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(f"wrote {out}")

@@ -27,8 +27,9 @@ def _rank(algo: str) -> int:
 
 
 def learning_curves(table: dict[str, dict], family: str, path: str | Path) -> Path | None:
-    """One panel per dataset, one line per algorithm (mean over seeds, ±std band), from the
-    training summaries of a family's table; None when it has none."""
+    """One panel per dataset, one line per algorithm (mean over seeds, ±std band; dashed: the
+    same checkpoints with one sample, where the summary has them), from the training summaries of
+    a family's table; None when it has none."""
     datasets = LOCOMOTION_DATASETS if family == "locomotion" else ANTMAZE_DATASETS
     got = [d for d in datasets if any(s["dataset"] == d for s in table.values())]
     if not got:
@@ -47,6 +48,12 @@ def learning_curves(table: dict[str, dict], family: str, path: str | Path) -> Pa
             label = ALGO_LABELS.get(s["algo"], s["algo"])
             ax.plot(s["eval_steps"], mean, lw=1.2, color=color, label=label)
             ax.fill_between(s["eval_steps"], mean - std, mean + std, color=color, alpha=0.2)
+            one = s.get("one_sample")
+            if one:  # the same checkpoints with one sample (no EAS): dashed
+                o = np.asarray(one["eval_per_seed"], np.float64).mean(1)
+                ax.plot(
+                    one["eval_steps"], o, lw=1.0, ls="--", color=color, label=f"{label}, 1 sample"
+                )
         ax.set_title(d, fontsize=9)
         ax.set_xlabel("gradient steps", fontsize=8)
         ax.set_ylabel("normalized score", fontsize=8)

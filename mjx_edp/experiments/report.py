@@ -52,36 +52,6 @@ def load_summaries(metrics_root: str | Path) -> Summaries:
     return out
 
 
-SUPERSEDED_DIR = "superseded"  # results/metrics/superseded/<table>/<cell>.json
-
-
-def load_superseded(metrics_root: str | Path) -> Summaries:
-    """Summaries of cells whose recipe changed after they ran, moved under `superseded/` with a
-    `superseded` note (why): shown apart, never in the tables, and the runner runs those cells
-    again (it looks only at `<table>/<cell>.json`)."""
-    return load_summaries(Path(metrics_root) / SUPERSEDED_DIR)
-
-
-def superseded_section(old: Summaries) -> list[str]:
-    rows = [(t, k, s) for t in TABLES for k, s in sorted(old.get(t, {}).items())]
-    if not rows:
-        return []
-    lines = [
-        "Cells measured under an earlier recipe, kept for comparison (`results/metrics/"
-        f"{SUPERSEDED_DIR}/`); the tables above count them as not run.",
-        "",
-        "| table | dataset | algorithm | RAT | OMS | steps | why superseded |",
-        "|---|---|---|---:|---:|---:|---|",
-    ]
-    for t, _, s in rows:
-        label = ALGO_LABELS.get(s.get("algo"), s.get("algo"))
-        lines.append(
-            f"| {t} | {s.get('dataset')} | {label} | {ms(s.get('rat'))} | {ms(s.get('oms'))} | "
-            f"{s.get('steps', 0):,} | {s.get('superseded', DASH)} |"
-        )
-    return lines
-
-
 def _get(sums: Summaries, table: str, dataset: str, algo: str) -> dict | None:
     return sums.get(table, {}).get(f"{dataset}__{algo}")
 
@@ -591,7 +561,7 @@ SHARED_PROGRAM = {"diffusion_bc": "edp_td3"}
 
 
 def pending_section(sums: Summaries) -> list[str]:
-    """The cells without a summary, as the `scripts/results_gpu.sh` selections that would run
+    """The cells without a summary, as the `scripts/gpu/run_cells.sh` selections that would run
     them: one per env and training program (on a GPU the datasets of one env, ant-maze's of one
     maze, train in one program with one algorithm, or EDP-TD3 with diffusion BC; the evaluation
     cells of their checkpoints follow in the same command)."""
@@ -617,7 +587,7 @@ def pending_section(sums: Summaries) -> list[str]:
     pending = sum(g["train"] + g["evaluate"] for g in groups.values())
     lines = [
         f"{pending} cells without a summary, by the command that would run them on one GPU, "
-        f"`OUT=$OUT bash scripts/results_gpu.sh all SECONDS {steps} SELECTION` (size SECONDS "
+        f"`OUT=$OUT bash scripts/gpu/run_cells.sh all SECONDS {steps} SELECTION` (size SECONDS "
         "from the measured walls under Cost; `+` runs two selections side by side):",
         "",
         "| env | algorithm | training cells | evaluation cells | selection |",
@@ -732,13 +702,99 @@ def table4_section() -> list[str]:
     return lines
 
 
+# The long runs' summaries (the table of runs at the paper's length, or the longest that was
+# run): the same layout as results/metrics, `--long-metrics`.
+LONG_METRICS = "results/metrics_long"
+LONG_ALGOS = {
+    "locomotion": ("edp_td3", "td3bc", "diffusion_bc"),
+    "antmaze": ("edp_iql", "edp_crr", "edp_td3"),
+}
+
+
+def _one(s: dict | None, key: str) -> str:
+    one = (s or {}).get("one_sample")
+    return ms(one[key]) if one else DASH
+
+
+def _minutes(s: dict) -> str:
+    c = s["cost"]
+    return f"{(c.get('wall_s', 0) + c.get('compile_s', 0)) / 60:.0f} min"
+
+
+def long_section(
+    long: Summaries, behaviour: dict[str, float], figures: dict[str, str]
+) -> list[str]:
+    """The long runs' table: per dataset the behaviour data's score, then RAT and OMS with EAS-50
+    and with one sample (mean ± std over seeds), the paper's D4RL numbers, and each cell's cost;
+    the per-algorithm averages over the measured datasets and the learning curves."""
+    got = [s for t in ("locomotion", "antmaze") for s in _own(long, t)]
+    if not got:
+        return [f"{DASH} (no long run yet: `{LONG_METRICS}/` is empty)"]
+    steps = sorted({s["steps"] for s in got})
+    episodes = sorted({(s["episodes"], s.get("final_episodes", s["episodes"])) for s in got})
+    lines = [
+        f"Length: {', '.join(f'{x:,}' for x in steps)} steps; every {got[0]['eval_every']:,} "
+        "steps an evaluation of "
+        + "; ".join(f"{a} episodes per seed ({b} for each of the last 10)" for a, b in episodes)
+        + f", {got[0]['seeds']} seeds. *1 sample*: the same checkpoints evaluated again with "
+        "num_candidates=1 (no EAS), which separates the policy from the action selection. "
+        f"Summaries in `{LONG_METRICS}/`.",
+        "",
+        f"| dataset | behaviour data | algorithm | steps | RAT (EAS-50) | OMS (EAS-50) | "
+        f"RAT (1 sample) | OMS (1 sample) | RAT ({paper.D4RL_LABEL}) | OMS ({paper.D4RL_LABEL}) "
+        "| device | wall | train it/s |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|",
+    ]
+    for table, datasets in (("locomotion", LOCOMOTION_DATASETS), ("antmaze", ANTMAZE_DATASETS)):
+        for d in datasets:
+            for a in LONG_ALGOS[table]:
+                s = _get(long, table, d, a)
+                if s is None:
+                    continue
+                ref = paper.table5(d, a) or (None, None)
+                c = s["cost"]
+                rate = c.get("train_iterations_per_s")
+                lines.append(
+                    f"| {d} | {_num(behaviour.get(d))} | {ALGO_LABELS[a]} | {s['steps']:,} | "
+                    f"{ms(s['rat'])} | {ms(s['oms'])} | {_one(s, 'rat')} | {_one(s, 'oms')} | "
+                    f"{_num(ref[0])} | {_num(ref[1])} | {c.get('device_kind')} | {_minutes(s)} | "
+                    f"{_num(rate) if rate else DASH} |"
+                )
+    lines += [
+        "",
+        "Averages over the datasets measured so far (means of per-dataset means; the paper's over "
+        "the same datasets):",
+        "",
+        f"| table | algorithm | datasets | RAT (EAS-50) | RAT (1 sample) | RAT ({paper.D4RL_LABEL}) |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for table in ("locomotion", "antmaze"):
+        for a in LONG_ALGOS[table]:
+            rows = [s for s in _own(long, table) if s["algo"] == a]
+            if not rows:
+                continue
+            one = [s["one_sample"]["rat"]["mean"] for s in rows if s.get("one_sample")]
+            refs = [paper.table5(s["dataset"], a) for s in rows]
+            lines.append(
+                f"| {table} | {ALGO_LABELS[a]} | {len(rows)} | "
+                f"{_num(np.mean([s['rat']['mean'] for s in rows]))} | "
+                f"{_num(np.mean(one)) if len(one) == len(rows) else DASH} | "
+                f"{_num(np.mean([r[0] for r in refs])) if all(refs) else DASH} |"
+            )
+    for family in ("locomotion", "antmaze"):
+        if family in figures:
+            lines += ["", f"![learning curves, {family}, long runs]({figures[family]})"]
+    return lines
+
+
 def render(
     sums: Summaries,
     behaviour: dict[str, float],
     figures: dict[str, str] | None = None,
     trajectories: list[str] | None = None,
     documented: dict[str, dict] | None = None,
-    superseded: Summaries | None = None,
+    long: Summaries | None = None,
+    long_figures: dict[str, str] | None = None,
 ) -> str:
     figures = figures or {}
     other = other_sample_cells(sums, documented or {})
@@ -761,12 +817,16 @@ def render(
         "(`mjx_edp/experiments/paper.py`) for orientation only.",
         "",
         "Scores are D4RL normalized (x100; ant-maze: 100 x success rate). Per seed, RAT is the "
-        "mean of the last 10 evaluations and OMS the best evaluation (SPEC §1.6); shown as mean "
-        "± std over seeds.",
+        "mean of the last 10 evaluations and OMS the best evaluation (the paper's Appendix C.2, "
+        "Table 5); shown as mean ± std over seeds.",
         "",
         "## What the paper leads us to expect",
         "",
         *headline_section(sums),
+        "",
+        "## Long runs",
+        "",
+        *long_section(long or {}, behaviour, long_figures or {}),
         "",
         "## Protocol",
         "",
@@ -832,9 +892,6 @@ def render(
             "RUN_DIR ...` evaluates a run directory)",
             "",
         ]
-    old = superseded_section(superseded or {})
-    if old:
-        out += ["## Superseded cells", "", *old, ""]
     out += [
         "## Still to run",
         "",

@@ -28,7 +28,7 @@ cell of the program, in one batched program (`eval.batch`) with the loop's own e
 so the summaries hold the same numbers. On a GPU the loop's evaluations (a few hundred episodes
 each) are latency-bound; one program over every checkpoint replaces ten of them.
 
-Several algorithms of one shape (issue 6): EDP-TD3 and diffusion BC cells of one env train in
+Several algorithms of one shape: EDP-TD3 and diffusion BC cells of one env train in
 one program too, as diffusion BC is EDP-TD3's update with the loss weight eta = 0 (the runs'
 eta is then a traced per-run value: `mjx_edp.train.group`), and their checkpoints are one
 evaluation program. Other algorithms are not grouped: EDP-CRR / EDP-IQL / TD3+BC are different
@@ -97,7 +97,7 @@ class Settings:
     generate: bool = False  # generate missing datasets instead of skipping their cells
     # Physics of that generation: None -> the generator's default (MJX on a GPU); "c" (MuJoCo C,
     # the policy on the CPU) makes the datasets of docs/datasets.md on a CPU machine; elsewhere
-    # the sample can differ where floating point does (`scripts/results_gpu.sh` checks it, and
+    # the sample can differ where floating point does (`scripts/gpu/run_cells.sh` checks it, and
     # `report.dataset_deviations` lists the cells trained on another sample).
     generate_backend: str | None = None
     # The documented samples (`report.sample_id`): training on another one logs a warning.
@@ -775,7 +775,7 @@ def run_order(
 ) -> list[tuple[Cell, Status]]:
     """The plan in the order `run` takes it: a program's group together, then the evaluation
     cells of its members, so that they run while those checkpoints are surely on the machine (a
-    later group cut by the time budget on a lent machine would otherwise take them along)."""
+    later group cut by the time budget on a scratch disk would otherwise take them along)."""
     evals: dict[Cell, list[tuple[Cell, Status]]] = {}
     for cell, st in steps:
         if cell.source is not None:

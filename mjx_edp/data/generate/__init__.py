@@ -1,4 +1,4 @@
-"""Regenerating D4RL-style datasets in our MJX envs (SPEC §3.2, issue 4).
+"""Regenerating D4RL-style datasets in our MJX envs (D4RL's recipe, Fu et al. 2020).
 
     python -m mjx_edp.data generate hopper-random --transitions 10000
     generate_dataset("hopper-random", path=..., transitions=10_000, seed=0)
@@ -51,7 +51,7 @@ DEFAULT_SIZES = {
     "medium-expert": 2_000_000,
     "antmaze": 1_000_000,
 }
-# SPEC §3.2: the replay buffers of D4RL's runs until medium level.
+# D4RL's medium-replay sizes: the replay buffers of its runs until medium level.
 MEDIUM_REPLAY_SIZES = {"hopper": 400_000, "walker2d": 300_000, "halfcheetah": 202_000}
 CONTROLLER_STEM = "antmaze-controller"
 TRAIN_STEPS = {"hopper": 3_000_000, "walker2d": 5_000_000, "halfcheetah": 5_000_000}
@@ -64,8 +64,9 @@ def default_backend() -> str:
 
 
 def default_num_envs(backend: str) -> int:
-    """Parallel lanes: 64 is the CPU sweet spot (SPEC §4); an accelerator wants thousands, but
-    each lane's unfinished last episode is dropped, so more lanes also waste more steps."""
+    """Parallel lanes: 64 is the CPU sweet spot (batch 32-64 on 2 cores, measured 2026-12-14;
+    larger batches got slower per step); an accelerator wants thousands, but each lane's
+    unfinished last episode is dropped, so more lanes also waste more steps."""
     return 64 if backend == "c" else 1024
 
 
@@ -114,7 +115,7 @@ def policy_device(backend: str):
     """Where a recipe's policy runs: with MuJoCo C physics (`c`) always on the CPU, so that
     `c` data is the same on a GPU machine as on a CPU one. The episodes are chaotic: a GPU
     matmul's last-bit differences in the behaviour MLP's actions gave a different sample of the
-    same recipe (walker2d-medium: 2610 episodes on an H200 vs 2650 on the CPU, session 10);
+    same recipe (walker2d-medium: 2610 episodes on an H200 vs 2650 on the CPU, 2026-12-16);
     on the CPU the physics callback also needs no device-host copy per step."""
     import jax
 
@@ -297,7 +298,7 @@ def _cached_part(name, n, seed, num_envs, backend, env_config):
     """(arrays, provenance) of dataset `name` from our cache when that file is exactly what
     generating it here would produce (generator version, seed, size, lanes, backend, policy
     device, env config and policy file), else None: medium-expert then costs only the half that
-    is not there yet (`scripts/results_gpu.sh` generates the halves in parallel first)."""
+    is not there yet (`scripts/gpu/run_cells.sh` generates the halves in parallel first)."""
     from mjx_edp.data.d4rl import open_hdf5, read_d4rl, read_metadata
     from mjx_edp.data.generate import policy
 

@@ -1,28 +1,27 @@
 #!/usr/bin/env bash
-# Train the ant-maze controller on one GPU, one resumable segment per 10-minute command.
-#   OUT=/some/dir bash scripts/train_antmaze_gpu.sh [SECONDS]
-# PPO needs far more steps than one command gives (session 5, one H100 shared with halfcheetah's
-# SAC: 5.2M steps in 449 s, compile included), so each call trains `SECONDS` (default 420) more,
-# starting from training_state/antmaze-ppo.tar.gz when it exists (`train_antmaze --resume`), and
-# writes to $OUT:
+# Train the ant-maze controller on one GPU in resumable segments of a wall-clock budget each.
+#   OUT=/some/dir [STATE=resume.tar.gz] bash scripts/gpu/train_antmaze_controller.sh [SECONDS]
+# PPO needs many more steps than one segment gives (one H100 shared with halfcheetah's SAC made
+# 5.2M steps in 449 s, compile included, 2026-12-15), so each call trains `SECONDS` (default 420)
+# more, starting from STATE when it exists (`train_antmaze --resume`), and writes to $OUT:
 #   antmaze-ppo.tar.gz  the new resume state (segments.json + the last PPO checkpoint, ~1 MB):
-#                       commit it as training_state/antmaze-ppo.tar.gz for the next call
+#                       pass it as STATE to the next call
 #   policies.tar.gz     antmaze-controller.{npz,json}: unpack into mjx_edp/data/generate/policies
 #                       once the CPU check passes (`python -m mjx_edp.data.generate.antmaze_success
 #                       MAZE --backend c --record` for umaze, medium, large: >= 80% each)
 #   antmaze.log
-# STATE (env) overrides the resume state's path; EXTRA (env) adds train_antmaze options (the last
-# of a repeated option wins: a CPU smoke test shrinks the run with it).
+# EXTRA (env) adds train_antmaze options (the last of a repeated option wins: a CPU smoke test
+# shrinks the run with it).
 set -u
 OUT=${OUT:-/tmp/antmaze_out}
 BUDGET=${1:-420}
-STATE=${STATE:-training_state/antmaze-ppo.tar.gz}
+STATE=${STATE:-}
 WORK=$(mktemp -d)
 CKPT=$WORK/ckpt
 POL=$WORK/pol
 mkdir -p "$OUT" "$CKPT" "$POL"
 RESUME=()
-if [ -f "$STATE" ]; then
+if [ -n "$STATE" ] && [ -f "$STATE" ]; then
   tar -xzf "$STATE" -C "$CKPT" && RESUME=(--resume)
 fi
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=0.5

@@ -1,4 +1,4 @@
-"""scripts/results_gpu.sh, the GPU machine's results job, run here on CPU: bad selections fail
+"""scripts/gpu/run_cells.sh, the GPU machine's results job, run here on CPU: bad selections fail
 before anything runs, and two "+"-separated selections run as two runner processes whose
 summaries both come back in metrics.tar.gz."""
 
@@ -14,7 +14,7 @@ import pytest
 from test_train_support import write_tiny_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "scripts" / "results_gpu.sh"
+SCRIPT = ROOT / "scripts" / "gpu" / "run_cells.sh"
 
 
 def run_script(tmp_path: Path, *args: str, extra: str = "") -> subprocess.CompletedProcess:
@@ -63,7 +63,7 @@ def test_two_selections_run_side_by_side(tmp_path, monkeypatch):
     assert r.returncode == 0, log
     assert "runner 1 exit 0" in log and "runner 2 exit 0" in log
     assert "runner 1 starts after" in log and "runner 2 starts after" in log
-    assert "260 s more kept for the evaluation" in log  # EVAL_RESERVE's default for 2 runners
+    assert "260 s of it kept for the evaluation" in log  # EVAL_RESERVE's default for 2 runners
     assert "hopper-expert: already generated" in log
     assert "hopper-medium: already generated" not in log and "background generation" not in log
     assert "[1] [1/1] locomotion/hopper-medium__td3bc: done" in log

@@ -1,29 +1,31 @@
 #!/usr/bin/env bash
-# Run cells of the results tables (issue 6) on one fresh GPU machine inside one 10-minute command.
-#   OUT=/some/dir bash scripts/results_gpu.sh TABLE SECONDS STEPS [ONLY...] [+ ONLY... ...]
-# e.g.  OUT=$OUT bash scripts/results_gpu.sh all 470 100000 walker2d-medium walker2d-medium-replay walker2d-medium-expert edp_td3
+# Run cells of the results tables on one GPU machine within a wall-clock budget.
+#   OUT=/some/dir bash scripts/gpu/run_cells.sh TABLE SECONDS STEPS [ONLY...] [+ ONLY... ...]
+# e.g.  OUT=out bash scripts/gpu/run_cells.sh all 470 100000 walker2d-medium walker2d-medium-replay walker2d-medium-expert edp_td3
 # 1. generates the datasets the selected cells need with MuJoCo C physics and the behaviour policy
 #    on the CPU (`--backend c`, JAX_PLATFORMS=cpu: the machine's CPU cores while the GPU idles,
 #    one process per dataset), and logs whether each matches docs/datasets.md's row (generation
-#    is deterministic per recipe, seed and floating point; a policy run on the GPU gave another
-#    sample in session 10, see docs/RESULTS.md);
+#    is deterministic per recipe, seed and floating point; a policy run on the GPU gives another
+#    sample: docs/datasets.md, *Samples and CPUs*);
 # 2. runs `python -m mjx_edp.experiments run TABLE --steps STEPS --time-budget SECONDS` (datasets
 #    of one env and algorithm in one program: the runner's default on a GPU) as soon as the
 #    selection's own datasets are there, with the budget then left;
-# 3. writes $OUT/metrics.tar.gz (results/metrics/: every finished cell's summary - untar it in the
-#    repository root and commit) and $OUT/results.log. A cell the budget cut is lost with the
-#    machine (its checkpoints are too large to bring back): size ONLY to what fits.
+# 3. writes $OUT/metrics.tar.gz (the summaries under METRICS: untar it in the repository root and
+#    commit) and $OUT/results.log.
+# The run directories are taken to live on a scratch disk (RUNS_ROOT): the runner gets
+# --stop-early, so a training group projected to end past the budget stops at once instead of
+# leaving a cut run behind.
 # DEFERRED=1 (the default) passes --deferred-eval: the training group only checkpoints, then all
 # its checkpoints are evaluated in one batched program (the same scores; on an H200 the loop's
-# evaluations were 172 of TD3+BC's 224 s, while one EAS cell's 3000 episodes took 22 s). The
-# budget projection sees only the training, so each runner gets the budget left less EVAL_RESERVE
-# seconds (env) kept for the batched evaluation's compile and run after the training. Its default
-# with DEFERRED=1 grows with the runners sharing the GPU, from what those evaluations took: 120 s
-# alone (ant-maze 6-run programs 108-138 s on an H200, session 34; walker2d's 9-run 67 s; a 3-run
-# one 101 s on an H100, session 37), 260 s for two runners (197-257 s on an H100, sessions 36-37),
-# 320 s for three or more (260-315 s with four, session 37); 0 without DEFERRED. A group that could
-# not evaluate in time stops early, freeing the GPU for the others.
-# Measured on one H100 (session 11, 100k steps x 3 seeds, deferred evaluation, warm cache): a
+# evaluations were 172 of TD3+BC's 224 s, while one EAS cell's 3000 episodes took 22 s). EVAL_RESERVE
+# (env, seconds) is passed as --eval-reserve: the runner keeps it out of the training's budget for
+# the batched evaluation after it. Its default with DEFERRED=1 grows with the runners sharing the
+# GPU, from what those evaluations of 100k-step cells (10 checkpoints x 100 episodes) took on an
+# H100 and an H200 (2026-12-21/22): 120 s alone (ant-maze 6-run programs 108-138 s on an H200,
+# walker2d's 9-run 67 s, a 3-run one 101 s on an H100), 260 s for two runners (197-257 s on an
+# H100), 320 s for three or more (260-315 s with four); 0 without DEFERRED. A group that could not
+# evaluate in time stops early, freeing the GPU for the others.
+# Measured on one H100 (2026-12-16, 100k steps x 3 seeds, deferred evaluation, warm cache): a
 # TD3+BC row of 3 datasets 1:42 in all (on an H200 with the loop's evaluations: 5:00); an EDP-TD3
 # row of 2 datasets 3:17-3:26, EDP-IQL 2:46; one dataset's 8 ablation cells 1:33 (hopper) - 1:59
 # (walker2d); a TD3+BC + EAS cell 0:30; generating 3 halfcheetah datasets 66 s, 2 walker2d 84 s.
@@ -35,9 +37,10 @@
 # (one program's compile on the CPU overlaps the other's training; size the budget for the sum
 # of their GPU work: the GPU time-slices them).
 # EXTRA (env) adds runner options (a CPU smoke test: EXTRA="--eval-every 100 --episodes 2 --seeds 2
-# --set train.chunk=50 --metrics /tmp/m"); METRICS (env) is where the summaries are (results/metrics);
+# --set train.chunk=50 --metrics /tmp/m"; the long-run protocol: EXTRA="--episodes 10
+# --final-episodes 100 --one-sample"); METRICS (env) is where the summaries are (results/metrics);
 # RUNS_ROOT (env) where the run directories are (~/.cache/mjx_edp/runs).
-# STEPS is the one length of every cell of a table (issue 6): keep it what results/metrics holds.
+# STEPS is the one length of every cell of a table: keep it what METRICS holds.
 set -u
 TABLE=$1
 BUDGET=$2
@@ -47,12 +50,11 @@ ONLY=("$@")
 OUT=${OUT:-/tmp/results_out}
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
-# XLA's persistent compilation cache, kept by a warm machine between commands: a program of the
+# XLA's persistent compilation cache, kept on the machine between commands: a program of the
 # same structure compiles once (the 8 ablation cells of each EDP-TD3 run of one env are one
 # program with other checkpoints, 39-44 s of compile per run on the H100; a TD3+BC + EAS cell
 # 18-20 s: the summaries' cost.compile_s; `batch.evaluate_runs` lowers each program as a fresh
-# process would, so the second of a kind hits). Its saving: benchmarks/compile_cache.py (CPU;
-# GPU: `benchmarks/run_gpu.sh cache`, not yet run).
+# process would, so the second of a kind hits). Its saving: benchmarks/compile_cache.py.
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$HOME/.cache/mjx_edp/jax_cache}
 DEFERRED_ARG=$([ "${DEFERRED:-1}" = 1 ] && echo --deferred-eval)
 nvidia-smi -L || true
@@ -88,7 +90,7 @@ try:
     for sel in sels:
         print(" ".join(sorted({c.dataset for c in select(sys.argv[1], sel)})))
 except PlanError as e:
-    sys.exit(f"results_gpu.sh: {e}")
+    sys.exit(f"run_cells.sh: {e}")
 ' "$TABLE" "${ONLY[@]}") || exit 2
 DATASETS=$(echo $SEL_DATASETS | tr ' ' '\n' | sort -u | xargs)
 echo "datasets: $DATASETS" | log
@@ -162,14 +164,13 @@ pack() {
 }
 (while sleep 20; do pack; done) &
 PACKER=$!
-# Run directories live outside the tree the device tool copies in (a carried folder replaces
-# what is there, so runs/ inside it would not outlive the call): the next command on the same
-# warm machine finds the checkpoints (an ablation row after its training row, in another call).
+# Run directories live outside the repository (RUNS_ROOT), so that a later command on the same
+# machine finds the checkpoints (an ablation row after its training row).
 # PARALLEL RUNNERS: with several selections their runners share the GPU. A program's compile
 # (60-90 s on the host's cores, the GPU idle: 76 of EDP-CRR's 234 s on the H200) then overlaps
 # the other programs' training and evaluation, which the GPU time-slices. Memory is allocated as
 # needed (no preallocation) so that the processes fit side by side. Each projects its own pace
-# (--ephemeral) as it goes, the others included.
+# (--stop-early) as it goes, the others included.
 run_selection() {  # run_selection K DATASETS [WORD...]: one runner process, its lines tagged [K]
   local k=$1 datasets=$2
   shift 2
@@ -178,13 +179,14 @@ run_selection() {  # run_selection K DATASETS [WORD...]: one runner process, its
   # wait for this selection's datasets (or for the generator to give up: the runner then reports
   # the missing dataset as its cells' failure)
   until all_cached $datasets || ! kill -0 "$GENERATOR" 2>/dev/null; do sleep 5; done
-  local left=$((BUDGET - ($(date +%s) - T0) - EVAL_RESERVE))
+  local left=$((BUDGET - ($(date +%s) - T0)))
   [ "$left" -lt 0 ] && left=0  # the runner then starts nothing and says so
   echo "runner${k:+ $k} starts after $(($(date +%s) - T0)) s" \
-    "(training budget ${left} s, ${EVAL_RESERVE} s more kept for the evaluation)" | log
+    "(budget ${left} s, ${EVAL_RESERVE} s of it kept for the evaluation)" | log
   python3 -m mjx_edp.experiments run "$TABLE" --steps "$STEPS" "${only[@]}" \
     --root "${RUNS_ROOT:-$HOME/.cache/mjx_edp/runs}" \
-    --time-budget "$left" --ephemeral --no-progress $DEFERRED_ARG ${EXTRA:-} 2>&1 \
+    --time-budget "$left" --stop-early --eval-reserve "$EVAL_RESERVE" --no-progress \
+    $DEFERRED_ARG ${EXTRA:-} 2>&1 \
     | if [ ${#SELECTIONS[@]} -gt 1 ]; then sed -u "s/^/[$k] /"; else cat; fi | log
   echo "runner${k:+ $k} exit ${PIPESTATUS[0]} after $(($(date +%s) - T0)) s" | log
 }
