@@ -3,7 +3,7 @@
 Configs are hashable frozen dataclasses: they ride in the agent state as static pytree data, so
 every field that changes shapes or control flow is a compile-time constant.
 
-The extra factor alpha (authors' code). SPEC §1.3 writes the TD3 policy loss as
+The extra factor alpha (authors' code). The paper (Alg. 1) writes the TD3 policy loss as
 `L_diff + eta * L_pi` with eta = Table 3's "loss weight" (1.0). The authors' published code
 additionally multiplies the normalised Q term by alpha = 2.0 (TD3+BC's lambda = alpha / mean|Q|
 form). We expose both: `EDPConfig.eta` and `EDPConfig.alpha`, effective weight eta * alpha on the
@@ -11,7 +11,7 @@ TD3 term. Default: alpha = 2.0, because the paper's reported numbers were produc
 authors' code, which is what we reproduce; set alpha = 1.0 for the loss as printed in the paper.
 alpha applies only to the TD3 variant (CRR and IQL weight the log-likelihood by exp(A / beta)).
 
-Reward normalization (authors' code). SPEC §1.3 is silent on it; the authors' EDP-IQL command
+Reward normalization (authors' code). The paper is silent on it; the authors' EDP-IQL command
 scales locomotion rewards by 1000 / (max - min episode return) (IQL's own recipe), so the IQL
 preset does too on locomotion (`reward_normalization="return_range"`; "none" for raw rewards).
 """
@@ -40,7 +40,7 @@ class EDPConfig:
     """EDP (and, through presets, Diffusion-QL and diffusion BC)."""
 
     algo: str = "td3"  # policy improvement: "td3" | "crr" | "iql"
-    # diffusion policy (SPEC §1.1)
+    # diffusion policy (K = 1000, the paper's long chain; 3 x 256 MLP, appendix C.5)
     num_diffusion_steps: int = 1000
     schedule: str = "linear"
     hidden: tuple[int, ...] = (256, 256, 256)
@@ -53,7 +53,7 @@ class EDPConfig:
     discount: float = 0.99
     eta: float = 1.0  # Table 3 "loss weight"; 0 gives diffusion BC
     alpha: float = 2.0  # authors' extra factor on the TD3 term (module docstring)
-    # targets (SPEC §1.3)
+    # targets (Diffusion-QL's schedule, kept by the authors' code)
     critic_tau: float = 0.005
     policy_tau: float = 0.005
     policy_target_every: int = 5
@@ -71,7 +71,7 @@ class EDPConfig:
     iql_expectile: float = 0.7
     iql_beta: float = 3.0
     iql_weight_max: float = 100.0
-    # antmaze (SPEC §1.3)
+    # antmaze (the authors' code)
     reward_transform: str = "none"  # "none" | "minus_one" (IQL) | "shift_scale" ((r - 0.5) * 4)
     # Dataset rewards x 1000 / (max - min episode return) before training ("return_range"), as the
     # authors' EDP-IQL command (`--norm_reward=True`); applied once to the dataset at load time
@@ -96,7 +96,7 @@ class EDPConfig:
 
 @dataclasses.dataclass(frozen=True)
 class TD3BCConfig:
-    """TD3+BC (Fujimoto & Gu 2021) as in SPEC §1.4; its own defaults, not Table 3's."""
+    """TD3+BC (Fujimoto & Gu 2021; appendix A.1); its own defaults, not Table 3's."""
 
     hidden: tuple[int, ...] = (256, 256, 256)
     lr: float = 3e-4
@@ -122,7 +122,7 @@ def _family(family: str) -> dict:
 
 
 def edp_preset(algo: str = "td3", family: str = "locomotion", **overrides) -> EDPConfig:
-    """EDP with Table 3's numbers for the family and SPEC §1.3's antmaze changes."""
+    """EDP with Table 3's numbers for the family and the authors' antmaze changes."""
     t = _family(family)
     kw: dict = dict(algo=algo, lr=t["lr"], grad_clip=t["grad_clip"], eta=t["eta"])
     kw["batch_size"] = t["batch_size"]
@@ -133,7 +133,7 @@ def edp_preset(algo: str = "td3", family: str = "locomotion", **overrides) -> ED
     elif algo == "iql":
         # The authors' EDP-IQL command normalizes locomotion rewards (`--norm_reward=True`; their
         # ant-maze runs do not); without it hopper-medium's weights saturate and the policy
-        # collapses early (docs/notes/edp_iql_early_training.md).
+        # collapses early (docs/findings.md).
         kw["reward_normalization"] = "return_range"
     kw.update(overrides)
     return EDPConfig(**kw)

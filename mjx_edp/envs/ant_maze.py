@@ -1,5 +1,5 @@
 """D4RL antmaze-v2 in MJX: Gymnasium's ant body with D4RL's settings inside a maze built from the
-map by `mujoco.MjSpec` (SPEC §2.2).
+map by `mujoco.MjSpec` (Fu et al. 2020).
 
 - Ant: timestep 0.02, RK4, frame skip 5 (dt 0.1 s); 8 motors, action in [-1, 1] -> torque +-30;
   geoms margin 0.01, solref (.02 1), solimp (.8 .8 .01), friction (1 .5 .5); ant geoms collide
@@ -47,7 +47,8 @@ class AntMazeConfig:
     episode_length: int | None = None  # None -> 700 (umaze) or 1000
     solver_iterations: int | None = 4
     ls_iterations: int | None = 8
-    # MJX culling (SPEC §4); None disables it. Only walls next to a free cell collide.
+    # MJX culling (MJX has no broad phase); None disables it. Only walls next to a free cell
+    # collide.
     max_geom_pairs: int | None = 8
     max_contact_points: int | None = 16
     touchable_walls_only: bool = True
@@ -190,7 +191,7 @@ class AntMaze(MjxEnv):
         data = self.pipeline_step(state.data, action)
         reward, done, dist = self.reward_and_done(data.qpos[:2], state.info["goal"])
         obs = self._get_obs(data)
-        # upside_down: the failure the evaluator counts (docs/notes/antmaze_umaze_diagnosis.md).
+        # upside_down: the failure the evaluator counts (docs/findings.md).
         metrics = {
             "distance_to_goal": dist,
             "success": reward,

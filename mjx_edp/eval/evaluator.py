@@ -1,4 +1,4 @@
-"""Batched policy evaluation as one compiled program (SPEC §1.5-1.6; the Brax evaluator's shape).
+"""Batched policy evaluation as one compiled program (the Brax evaluator's shape).
 
 `make_evaluator(env, act_fn, sampling, episodes)` returns a pure `evaluate(agent_state, key)`:
 all `episodes` start from fresh random resets and roll out together, up to the env's full
@@ -27,7 +27,7 @@ NaN guard: a step whose observation or reward is not finite (a simulator blow-up
 episode; its reward is dropped and it is counted in `blown_up`.
 
 Ant-maze: `flipped` marks the episodes in which the ant ever lay upside down (the env's
-`upside_down` metric; it cannot right itself), the failure docs/notes/antmaze_umaze_diagnosis.md
+`upside_down` metric; it cannot right itself), the failure docs/findings.md
 found most often; `success` those that reached the goal.
 
 Several devices: given a `mesh` (`parallel.make_mesh(policies, episodes)`), `over_policies`

@@ -332,7 +332,7 @@ def antmaze_failure_section(sums: Summaries) -> list[str]:
     lines = [
         "The last evaluation of each measured cell (all seeds' episodes): how often the ant "
         "reached its goal, and how often it flipped onto its back, from which it cannot recover "
-        "(docs/notes/antmaze_umaze_diagnosis.md found this the commonest failure).",
+        "(docs/findings.md found this the commonest failure).",
         "",
         "| dataset | algorithm | step | success % | flipped % |",
         "|---|---|---:|---:|---:|",
