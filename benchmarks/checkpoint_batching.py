@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 import time
 
@@ -46,6 +47,13 @@ def parse_args(argv=None):
     p.add_argument("--nfe", type=int, default=15)
     p.add_argument("--out", default=None, help="write the results as JSON here")
     return p.parse_args(argv)
+
+
+def provenance(argv=None) -> dict:
+    """When and by which command this result was measured: the first keys of its JSON."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
+    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
 
 
 def main(argv=None) -> dict:
@@ -99,6 +107,7 @@ def main(argv=None) -> dict:
     steps_batched = float(np.sum(out["lengths"]))
     same = bool(np.allclose(steps_loop, steps_batched))
     result = {
+        **provenance(argv),
         "benchmark": "checkpoint_batching",
         "device": device,
         "jax": jax.__version__,

@@ -12,7 +12,7 @@ freshly initialised agent states (one structure, other weights) through `batch.e
   as before `evaluate_runs` cleared them (`jax.clear_caches` made a no-op): a later lowering
   of the structure may differ from the first in helper functions' names, and miss;
 - `cache`: a fresh cache, as `evaluate_runs` runs now (the second program of a kind hits);
-- `warm_cache`: a new process on `cache`'s directory (the next command on a warm GPU machine).
+- `warm_cache`: a new process on `cache`'s directory (a later command on the same machine).
 Compile time is the `lower().compile()` of each program (`timing.compile_s`): tracing and
 lowering, which a cache hit still pays, and XLA's compile, which it skips; run times are
 reported apart. `cache_entries` names the evaluation programs XLA compiled into each cache (one
@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -106,6 +107,13 @@ def run_way(way: str, argv: list[str], cache: str | None) -> dict:
         return json.loads(Path(f.name).read_text())
 
 
+def provenance(argv=None) -> dict:
+    """When and by which command this result was measured: the first keys of its JSON."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
+    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
+
+
 def main(argv=None) -> dict:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
@@ -140,6 +148,7 @@ def main(argv=None) -> dict:
 
     ratio = later("no_cache") / max(later("cache"), 1e-9)
     result = {
+        **provenance(argv),
         "benchmark": "compile_cache",
         "device": ways["no_cache"]["device"],
         "jax": ways["no_cache"]["jax"],

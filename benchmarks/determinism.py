@@ -6,9 +6,9 @@ under `XLA_FLAGS=--xla_gpu_deterministic_ops=true` (a separate process: XLA read
     python benchmarks/determinism.py --horizon 1000 --out det.json    # GPU: one evaluation
 
 Why: on an H100 two evaluations of the same walker2d checkpoints with the same keys in one
-batched program (the C.4 ablation cells tau = 1 and noise = 1, the same sampler) gave different
-scores for every checkpoint and seed (up to 9 normalized points), while hopper's were equal to
-the bit. The suspect is scatter-add on the GPU (atomics: the order of a sum of three or more
+batched program (the ablation cells of the EDP paper's Appendix C.4, tau = 1 and noise = 1, the
+same sampler) gave different scores for every checkpoint and seed (up to 9 normalized points),
+while hopper's were equal to the bit. The suspect is scatter-add on the GPU (atomics: the order of a sum of three or more
 terms varies from call to call), which MJX uses to accumulate contact forces; walker2d is chaotic
 enough that a last-bit difference grows into another episode. This measures it directly.
 
@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -113,6 +114,16 @@ def run_mode(args, deterministic: bool) -> dict:
     return json.loads(lines[-1][len("RESULT ") :])
 
 
+def provenance(argv=None) -> dict:
+    """When and by which command this result was measured: the first keys of its JSON (with
+    XLA_FLAGS, which change the programs: command buffers, deterministic ops)."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
+    if os.environ.get("XLA_FLAGS"):
+        cmd = f"XLA_FLAGS={shlex.quote(os.environ['XLA_FLAGS'])} {cmd}"
+    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
+
+
 def main(argv=None) -> dict:
     args = parse_args(argv)
     unknown = set(args.envs.split(",")) - set(ENVS)
@@ -123,7 +134,12 @@ def main(argv=None) -> dict:
         return {}
     default, det = run_mode(args, False), run_mode(args, True)
     print(f"device: {default['device']}; {args.envs_per_call} episodes per call")
-    result = {"device": default["device"], "flag": DETERMINISTIC_FLAG, "envs": {}}
+    result = {
+        **provenance(argv),
+        "device": default["device"],
+        "flag": DETERMINISTIC_FLAG,
+        "envs": {},
+    }
     for e, a in default["envs"].items():
         b = det["envs"][e]
         ratio = a["rollout_s"] / b["rollout_s"]

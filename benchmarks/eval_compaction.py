@@ -26,6 +26,7 @@ import argparse
 import dataclasses
 import json
 import os
+import shlex
 import sys
 import time
 
@@ -115,11 +116,19 @@ def on_run(args, device: str) -> dict:
     )
 
 
+def provenance(argv=None) -> dict:
+    """When and by which command this result was measured: the first keys of its JSON."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
+    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
+
+
 def main(argv=None):
     args = parse_args(argv)
     on_cpu = jax.default_backend() == "cpu"
     device = f"{jax.devices()[0].device_kind} ({jax.default_backend()}, {os.cpu_count()} cores)"
     result = on_run(args, device) if args.run else synthetic(args, device, on_cpu)
+    result = {**provenance(argv), **result}
     if args.out:
         with open(args.out, "w") as f:
             json.dump(result, f, indent=2)

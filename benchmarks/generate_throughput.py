@@ -7,14 +7,17 @@ and the time for 1M transitions, with the device named.
 Cases: `random` (uniform actions), `mlp` (the 2 x 256 tanh-Gaussian behaviour policy, random
 weights: the same compute as a trained one), `antmaze` (planner + controller + noise, large maze).
 Each case is compiled and warmed with one chunk first (compile time printed apart), then timed
-on `--transitions` rows through `Collector.run` (the host copy and flattening included). Targets
-(issue 4): 1M transitions in <= 10 min on 2 CPU cores, <= 1 min on one GPU.
+on `--transitions` rows through `Collector.run` (the host copy and flattening included). Targets:
+1M transitions (a D4RL dataset's size) in <= 10 min on 2 CPU cores, <= 1 min on one GPU.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import shlex
+import sys
 import time
 
 
@@ -79,6 +82,13 @@ def _timed_case(case: str, env_name: str, args) -> dict:
         return run_case(case, env_name, args)
 
 
+def provenance(argv=None) -> dict:
+    """When and by which command this result was measured: the first keys of its JSON."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
+    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
+
+
 def main(argv=None) -> int:
     import jax
 
@@ -101,6 +111,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="write the results as JSON here (after each case)")
     args = p.parse_args(argv)
     summary = {
+        **provenance(argv),
         "device": device_name(),
         "cpu_count": __import__("os").cpu_count(),
         "jax": jax.__version__,
@@ -126,7 +137,7 @@ def main(argv=None) -> int:
             )
             print(json.dumps(r["baseline"]), flush=True)
         results.append(r)
-        if args.out:  # after every case: a command cut at its time limit keeps what it measured
+        if args.out:  # after every case: a run stopped early keeps what it measured
             with open(args.out, "w") as f:
                 json.dump(summary, f, indent=2)
     print(f"device: {summary['device']}")

@@ -1,4 +1,4 @@
-"""Grouped training (issue 6): D datasets x S seeds in one compiled program vs one run per dataset.
+"""Grouped training: D datasets x S seeds in one compiled program vs one run per dataset.
 
     python benchmarks/grouped_training.py [--agent edp_td3] [--seeds 3] [--datasets 3] [--out f.json]
     python benchmarks/grouped_training.py --with-diffusion-bc    # + two algorithms in one program
@@ -25,6 +25,7 @@ import dataclasses
 import json
 import os
 import platform
+import shlex
 import sys
 import time
 
@@ -126,6 +127,13 @@ def two_algorithms(cfg: RunConfig, agent, datasets: list[Transitions], args) -> 
     }
 
 
+def provenance(argv=None) -> dict:
+    """When and by which command this result was measured: the first keys of its JSON."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
+    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     if not 1 <= args.datasets <= len(SIZES):
@@ -156,6 +164,7 @@ def main(argv=None) -> int:
         f"{args.datasets} solo runs one after another take {ratio:.2f}x the grouped wall time"
     )
     result = {
+        **provenance(argv),
         "benchmark": "grouped_training",
         "agent": args.agent,
         "device": device,

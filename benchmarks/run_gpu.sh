@@ -1,24 +1,26 @@
 #!/usr/bin/env bash
-# The GPU benchmark set, as run on one H100/H200 (results under ${OUT:-benchmarks/results}).
+# The GPU benchmark set, as run on one H100/H200 (JSON results under ${OUT:-benchmarks/results},
+# each step's printed report under $OUT/logs, for reading: the logs are not committed).
 #   OUT=/some/dir bash benchmarks/run_gpu.sh [bench|gen|batching|determinism|cache|compaction|quick|all]
-# `bench` (train_step, env throughput, evaluation) is sized to fit one 10-minute device command
-# on a fresh machine (each step has its own limit, so one slow compile cannot starve the rest);
-# `gen` is the 1M-transition generation benchmark plus grouped training (3 datasets x 3 seeds in
-# one program vs one 3-seed run; EDP-TD3 with diffusion BC in one program vs two). Copy the JSON/logs into benchmarks/results/
-# and run `python scripts/speed_tables.py --gpu`.
+# `bench` (train_step, env throughput, evaluation) takes under 10 minutes with an empty
+# compilation cache; every step runs under its own `timeout` (seconds, the second argument of
+# `run`), so one slow compile cannot hold up the rest. `gen` is the 1M-transition generation
+# benchmark plus grouped training (3 datasets x 3 seeds in one program vs one 3-seed run;
+# EDP-TD3 with diffusion BC in one program vs two). Copy the JSON into benchmarks/results/ and
+# run `python scripts/speed_tables.py` (it rewrites docs/benchmarks.md).
 set -u
 PART=${1:-all}
 OUT=${OUT:-benchmarks/results}
-mkdir -p "$OUT"
+mkdir -p "$OUT/logs"
 export PYTHONUNBUFFERED=1
 nvidia-smi -L || true
-run() {  # run NAME LIMIT_S ARGS...: log to $OUT/NAME.log
+run() {  # run NAME TIMEOUT_S ARGS...: log to $OUT/logs/NAME.log
   local name=$1 limit=$2; shift 2
-  timeout "$limit" python3 "$@" 2>&1 | grep --line-buffered -v warp | tee "$OUT/$name.log"
+  timeout "$limit" python3 "$@" 2>&1 | tee "$OUT/logs/$name.log"
 }
 # EDP-TD3 with XLA's CUDA-graph command buffers extended to the scan's while loop: a separate
 # process (XLA reads its flags once), compared with train_step_gpu.json's EDP-TD3 from the same
-# machine.   run_cmdbuf LIMIT_S
+# machine.   run_cmdbuf TIMEOUT_S
 run_cmdbuf() {
   XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
     run train_step_gpu_cmdbuf "$1" benchmarks/train_step.py --agents EDP-TD3 --chunks 3 \
@@ -27,7 +29,7 @@ run_cmdbuf() {
 # Training updates: train_step_gpu.json times all five agents for one run; train_step_gpu_seeds.json
 # EDP-TD3 and TD3+BC with 32 seeds vmapped, plus lax.scan unroll 4 (unroll 4 compiles ~3x longer;
 # on an H100 it ran at 0.88x, command buffers at 1.00x).
-train_steps() {  # train_steps LIMIT_ALL LIMIT_SEEDS
+train_steps() {  # train_steps TIMEOUT_ALL TIMEOUT_SEEDS
   run train_step_gpu "$1" benchmarks/train_step.py --chunks 3 --out "$OUT/train_step_gpu.json"
   run train_step_gpu_seeds "$2" benchmarks/train_step.py --agents EDP-TD3,TD3+BC --num-seeds 32 \
     --chunks 3 --unroll 4 --out "$OUT/train_step_gpu_seeds.json"
@@ -44,7 +46,7 @@ if [ "$PART" = bench ] || [ "$PART" = all ]; then
     --sequential-steps 200 --repeats 1 --out "$OUT/eval_throughput_gpu.json"
   run_cmdbuf 45
 fi
-if [ "$PART" = quick ]; then  # the headline figures only, in under 5 minutes on a fresh machine
+if [ "$PART" = quick ]; then  # the headline figures only: under 5 minutes, empty compilation cache
   train_steps 100 100
   run eval_throughput_gpu 100 benchmarks/eval_throughput.py --horizon 1000 --episodes 1000 \
     --sequential-steps 200 --repeats 1 --out "$OUT/eval_throughput_gpu.json"
@@ -61,7 +63,7 @@ if [ "$PART" = determinism ] || [ "$PART" = all ]; then
   run determinism_gpu 420 benchmarks/determinism.py --horizon 1000 --out "$OUT/determinism_gpu.json"
 fi
 if [ "$PART" = gen ] || [ "$PART" = all ]; then
-  # each case compiles ~60 s on a fresh machine; the JSON is written after every case
+  # each case compiles ~60 s with an empty compilation cache; the JSON is written after every case
   run generate_throughput_gpu 300 benchmarks/generate_throughput.py --transitions 1000000 \
     --num-envs 4096 --backend mjx --baseline-backend c --baseline-transitions 200000 \
     --cases hopper:mlp,ant_maze:antmaze --out "$OUT/generate_throughput_gpu.json"

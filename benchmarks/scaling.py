@@ -22,6 +22,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import sys
 import time
 
@@ -47,6 +48,13 @@ def parse_args(argv=None):
     p.add_argument("--skip-train", action="store_true")
     p.add_argument("--out", default=None, help="write the results as JSON here")
     return p.parse_args(argv)
+
+
+def provenance(argv=None) -> dict:
+    """When and by which command this result was measured: the first keys of its JSON."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
+    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
 
 
 def main(argv=None):
@@ -81,6 +89,7 @@ def main(argv=None):
     backend = args.backend if args.backend != "auto" else ("c" if on_cpu else "mjx")
     block = 25 if on_cpu else None  # the evaluator's CPU policy blocks (eval.policy_block)
     report = {
+        **provenance(argv),
         "device_kind": devs[0].device_kind,
         "platform": devs[0].platform,
         "devices": [str(d) for d in devs],

@@ -5,7 +5,7 @@ relabelled to and against goals drawn as the evaluation draws them.
 
 The generated datasets' rewards are relabelled against the evaluation cell's centre (radius 0.5,
 `mjx_edp.data.generate`), while each evaluation episode draws a new goal, centre + U(0,
-goal_noise) per axis (SPEC §2.2, `envs.ant_maze`). Per behaviour episode (the timeouts split the
+goal_noise) per axis (D4RL's antmaze-v2 goals, `envs.ant_maze`). Per behaviour episode (the timeouts split the
 1000-step collection episodes) this reports, as one JSON object, the share that comes within the
 reward radius of
 - `relabel_goal`: the centre (what `docs/datasets.md`'s success column counts), and

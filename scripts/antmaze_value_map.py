@@ -8,10 +8,11 @@ For `--rows` dataset transitions it bins the torso position (x, y) into `--bin`-
 reports per bin, as one JSON object (`bins`: x, y, count and these means):
 - `v`: IQL's V(s) (EDP-IQL runs only);
 - `q`: min(Q1, Q2)(s, a_data) of the critics;
-- `mc`: the data's discounted return-to-go under the run's reward transform (SPEC §1.3:
-  IQL r - 1, TD3 / CRR (r - 0.5) * 4) and discount, summed to the episode's terminal (the goal)
-  or its timeout. An episode cut by its timeout is not continued, so far from the goal `mc` is a
-  lower value than a longer episode would give; IQL's V (expectile 0.9) should lie at or above it.
+- `mc`: the data's discounted return-to-go under the run's reward transform (the authors'
+  ant-maze rewards, `agents.config.reward_transform`: IQL r - 1, TD3 / CRR (r - 0.5) * 4) and
+  discount, summed to the episode's terminal (the goal) or its timeout. An episode cut by its
+  timeout is not continued, so far from the goal `mc` is a lower value than a longer episode
+  would give; IQL's V (expectile 0.9) should lie at or above it.
 - `flipped`: the share of rows whose torso is upside down (their z axis points down).
 A value that barely changes along a corridor gives the policy no direction there. `--png` draws
 the bins' V (or Q) over the maze's walls.

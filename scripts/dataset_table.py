@@ -7,7 +7,7 @@ For each name the dataset is located as `python -m mjx_edp.data info NAME` does 
 Minari's, then our cache) without generating anything; found ones are measured (transitions,
 episodes, mean/std episode return, D4RL normalized score), missing ones are listed with what
 generating them needs (the policy file, and the command that trains it). The reference column
-holds D4RL's dataset *sizes* from SPEC §3.2 (transitions): we do not hold D4RL's per-dataset
+holds D4RL's dataset *sizes* (Fu et al., 2020; transitions): we do not hold D4RL's per-dataset
 episode counts from a reliable source, so none are quoted. A second table lists the committed
 behaviour policies with the scores measured when they were trained.
 """
@@ -26,7 +26,7 @@ from mjx_edp.data.errors import DatasetError
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# SPEC §3.2, D4RL's sizes in transitions (medium-replay: the replay buffers until medium).
+# D4RL's sizes in transitions (Fu et al., 2020; medium-replay: the replay buffers until medium).
 D4RL_SIZES = {
     "random": "1M",
     "medium": "1M",
@@ -56,7 +56,7 @@ def dataset_rows() -> list[str]:
 
     lines = [
         "| dataset | transitions | episodes | return mean ± std | normalized | source "
-        "| D4RL size (SPEC §3.2) |",
+        "| D4RL size |",
         "|---|---:|---:|---:|---:|---|---:|",
     ]
     for name in registry.DATASETS:
@@ -160,7 +160,7 @@ def render() -> str:
         "Episodes end at a terminal or a 1000-step timeout; ant-maze episodes end only at "
         "timeouts (terminals mark goal hits after relabelling). A generated file is cut at "
         "exactly its size, so its last episode can be unfinished and is then not counted. "
-        "The D4RL column gives D4RL's dataset sizes as SPEC §3.2 states them; D4RL's episode "
+        "The D4RL column gives D4RL's dataset sizes (Fu et al., 2020); D4RL's episode "
         "counts are not quoted (we have no reliable source for them here).",
         "",
         *dataset_rows(),
@@ -204,18 +204,19 @@ def render() -> str:
         ],
         "```",
         "",
-        "In 10-minute GPU jobs, each run stopped by its wall-clock budget right after a "
+        "On a GPU, each run was given a wall-clock time budget and stopped right after a "
         "snapshot (its provenance then records the steps trained and `stopped_by_time_budget`): "
-        "`OUT=/tmp/pol bash scripts/train_policies_gpu.sh 330 270`. "
+        "`OUT=/tmp/pol bash scripts/gpu/train_behaviour_policies.sh 330 270`. "
         "`--expert best` makes the expert the best (sampled-action return) of the last 5 "
         "snapshots rather than the last one: late in training walker2d's snapshots swing by 20+ "
         "normalized points from one to the next. The ant-maze controller command above runs "
         "as well on CPU (the committed one: 2 cores, MuJoCo C physics, 7.68M steps in 25 min; "
         "`--export` with the same `--checkpoint-dir` writes the controller of the last "
         "checkpoint of a run that is still going or was killed); on a GPU it trains in "
-        "resumable segments, one per 10-minute job (`OUT=/tmp/amz bash "
-        "scripts/train_antmaze_gpu.sh 420` continues from `training_state/antmaze-ppo.tar.gz` "
-        "and writes the next state to commit there).",
+        "resumable segments, each under a wall-clock time budget (`OUT=/tmp/amz "
+        "STATE=training_state/antmaze-ppo.tar.gz bash scripts/gpu/train_antmaze_controller.sh "
+        "420` continues from that state and writes the next one, `$OUT/antmaze-ppo.tar.gz`, to "
+        "commit there).",
         "",
         "On CPU (slow, but it works: a policy whose `device` above says `cpu` was made this way; "
         "about 1.5 hours for hopper on 2 cores). Brax SAC with one update per environment step:",

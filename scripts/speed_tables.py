@@ -1,17 +1,24 @@
-"""Print the README's speed tables (markdown) from the benchmark JSON in benchmarks/results/.
+"""Write `docs/benchmarks.md`, the speed tables, from the benchmark JSON in benchmarks/results/.
 
-python scripts/speed_tables.py            # CPU tables, after running the benchmarks it reads
-python scripts/speed_tables.py --gpu      # GPU tables (benchmarks/run_gpu.sh results)
-python scripts/speed_tables.py --readme   # rewrite the README's speed sections in place
+    python scripts/speed_tables.py                # -> docs/benchmarks.md
+    python scripts/speed_tables.py --out -        # print instead
+
+One table per committed result file (`TABLES`: the file name's pattern, its title, its table),
+CPU tables first, then GPU ones. Each result records the date, the device and the command that
+produced it (`date`, `command`: the benchmarks write them), and each table shows them. After a
+benchmark run, copy its JSON into benchmarks/results/ and rerun this script.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
 
-RESULTS = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "results")
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+RESULTS = os.path.join(ROOT, "benchmarks", "results")
+DOC = os.path.join(ROOT, "docs", "benchmarks.md")
 
 
 def _load(name):
@@ -24,8 +31,9 @@ def _load(name):
 
 def env_table(r) -> list[str]:
     out = [
-        f"Env throughput, `python benchmarks/env_throughput.py` ({r['device']}, {r['cpu_cores']} cores): "
-        "env-steps/s at the best batch size, and the ratio to native MuJoCo C on the same model.",
+        "Env-steps/s at the best batch size, and the ratio to native MuJoCo C on the same compiled "
+        "model, measured side by side in one run (`mj_step` on one thread, `mujoco.rollout` on "
+        "all cores); compile time is not part of the rates.",
         "",
         "| env | backend | best batch | ours | C, 1 thread | ratio | C rollout, all cores | ratio |",
         "|---|---|---:|---:|---:|---:|---:|---:|",
@@ -42,7 +50,7 @@ def env_table(r) -> list[str]:
     if costs:
         out += [
             "",
-            "Ant-maze large vs the bare ant (MJX, cost per step): "
+            "Ant-maze large vs the bare ant in the same run (MJX, cost per step): "
             + ", ".join(f"batch {b}: {c:.2f}x" for b, c in costs.items())
             + ".",
         ]
@@ -56,12 +64,27 @@ def train_table(r) -> list[str]:
         if k.startswith("it_per_s_") and k.endswith("seeds")
     ]
     out = [
-        f"Training update, `python benchmarks/train_step.py` ({r['device_kind']} ({r['platform']}), {r['cpu_count']} cores): batch 256, "
-        f"locomotion shapes, updates fused in `lax.scan`; matmul roofline measured in the same run: "
-        f"{r['roofline_gflops_mlp_chain']:.0f} GFLOP/s.",
+        f"Gradient updates per second, batch {r['batch']}, locomotion shapes, {r['chunk']} updates "
+        f"fused in one `lax.scan` per timed round (the best of {r['chunks']}; the JSON also holds "
+        "the median)"
+        + (
+            "; every agent in one run, so their ratios are side by side"
+            if len(r["agents"]) > 1
+            else ""
+        )
+        + "; compile time apart. The matmul roofline, measured in the same run: "
+        f"{r['roofline_gflops_mlp_chain']:.0f} GFLOP/s"
+        + (
+            f"; {r['num_seeds']} seeds vmapped in one program: it/s summed over the seeds"
+            if seeds
+            else ""
+        )
+        + ".",
         "",
         "| agent | it/s | compile s | GFLOP/update | GFLOP/s | of roofline |"
-        + "".join(f" {s} |" for s in seeds),
+        + "".join(
+            f" {s.removeprefix('it_per_s_').removesuffix('seeds')} seeds, it/s |" for s in seeds
+        ),
         "|---|---:|---:|---:|---:|---:|" + "---:|" * len(seeds),
     ]
     for label, a in r["agents"].items():
@@ -70,12 +93,14 @@ def train_table(r) -> list[str]:
             f"{a['gflops']:.0f} | {100 * a['roofline_fraction']:.0f}% |"
             + "".join(f" {a[s]:.1f} |" for s in seeds)
         )
-    out += [
-        "",
-        "Ratios: "
-        + ", ".join(f"{k} = {v:.2f}" for k, v in r["ratios"].items())
-        + " (paper, on its GPU: EDP-TD3 / TD3+BC = 412/689 = 0.60).",
-    ]
+    if r["ratios"]:
+        out += [
+            "",
+            "Ratios of it/s, same run: "
+            + ", ".join(f"{k} = {v:.2f}" for k, v in r["ratios"].items())
+            + " (the EDP paper, Appendix C.5, on the authors' GPU: EDP-TD3 / TD3+BC = "
+            "412/689 = 0.60).",
+        ]
     un = r.get("unroll")
     if un:
         base = un["it_per_s"]["1"]
@@ -98,12 +123,16 @@ def cmdbuf_table(r) -> list[str]:
     base = _load(f"train_step_{r['platform']}.json")
     line = (
         f"EDP-TD3 with XLA command buffers over the scan's while loop "
-        f"(`XLA_FLAGS=--xla_gpu_enable_command_buffer=...,WHILE,CONDITIONAL`, {r['device_kind']}): "
-        f"{a['it_per_s']:,.0f} it/s"
+        f"(`XLA_FLAGS=--xla_gpu_enable_command_buffer=...,WHILE,CONDITIONAL`): "
+        f"{a['it_per_s']:,.0f} it/s (compile {a['compile_s']:.1f} s apart)"
     )
     if base and "EDP-TD3" in base["agents"] and base["device_kind"] == r["device_kind"]:
         b = base["agents"]["EDP-TD3"]["it_per_s"]
-        line += f" vs {b:,.0f} it/s without them in the table above: {a['it_per_s'] / b:.2f}x"
+        line += (
+            f" vs {b:,.0f} it/s without them (`train_step_{r['platform']}.json`): "
+            f"{a['it_per_s'] / b:.2f}x. XLA reads its flags once per process, so this ratio is "
+            "of two runs one after the other on one machine, not of one run"
+        )
     return [line + "."]
 
 
@@ -116,10 +145,11 @@ def _termination_note(r) -> str:
 def eval_table(r) -> list[str]:
     seq = r["sequential"]["env_steps_per_s"]
     out = [
-        f"Evaluation, `python benchmarks/eval_throughput.py` ({r['device']}, {r['env']}, physics backend "
-        f"{r['backend']}, EAS-{r['candidates']} over DPM-Solver-{r['nfe']}, {r['horizon']}-step horizon"
-        f"{_termination_note(r)}): "
-        f"env-steps/s vs the authors' way (one Gymnasium env, a jitted per-step policy call): {seq:,.0f}.",
+        f"Full policy evaluation ({r['env']}, physics backend {r['backend']}, "
+        f"EAS-{r['candidates']} over DPM-Solver-{r['nfe']}, {r['horizon']}-step horizon"
+        f"{_termination_note(r)}), batched in one compiled program, against the authors' way in "
+        f"the same run (one Gymnasium env, a jitted per-step policy call): {seq:,.0f} env-steps/s. "
+        "Compile time apart.",
         "",
         "| episodes | env-steps/s | vs sequential | compile s |",
         "|---:|---:|---:|---:|",
@@ -145,7 +175,10 @@ def gen_table(r) -> list[str]:
         runs = r["results"]
     ratio = any("baseline" in run for run in runs)
     out = [
-        f"Dataset generation, `python benchmarks/generate_throughput.py` ({r['device']}, {r['cpu_count']} cores):",
+        "Transitions/s of dataset generation (policy + physics + recording; compile and the "
+        "first chunk timed apart)"
+        + (", and a baseline backend timed in the same run" if ratio else "")
+        + ":",
         "",
         "| case | transitions/s | minutes per 1M | measured on |"
         + (" baseline, same machine | ratio |" if ratio else ""),
@@ -171,16 +204,14 @@ def gen_table(r) -> list[str]:
         elif ratio:
             row += " — | — |"
         out.append(row)
-    if r.get("note"):
-        out += ["", r["note"]]
     return out
 
 
 def group_table(r) -> list[str]:
     solo, grp = r["solo"], r["grouped"]
     return [
-        f"Grouped training (issue 6), `python benchmarks/grouped_training.py` ({r['agent']}, "
-        f"{r['device']}, chunks of {r['chunk']} updates):",
+        f"{r['agent']}, chunks of {r['chunk']} updates: one program of several datasets' runs "
+        "against one run's program, side by side in one run; compile time apart:",
         "",
         "| program | runs | updates/s per run | updates/s, all runs | compile s |",
         "|---|---:|---:|---:|---:|",
@@ -208,7 +239,7 @@ def _two_algorithms_rows(t) -> list[str]:
     return [
         "",
         "Two algorithms of one shape in one program (`--with-diffusion-bc`: diffusion BC is "
-        "EDP-TD3 with eta = 0, traced per run):",
+        "EDP-TD3 with eta = 0, traced per run), in the same run:",
         "",
         "| program | runs | updates/s per run | updates/s, all runs | compile s |",
         "|---|---:|---:|---:|---:|",
@@ -224,8 +255,8 @@ def _two_algorithms_rows(t) -> list[str]:
 def batching_table(r) -> list[str]:
     lo, hi = r["loop"], r["batched"]
     return [
-        f"Checkpoint evaluation, `python benchmarks/checkpoint_batching.py` ({r['device']}; "
-        f"{r['env']} physics {r['backend']}, {r['agent']}"
+        "The same policies on the same episodes, the two ways side by side in one run, compile "
+        f"time apart ({r['env']} physics {r['backend']}, {r['agent']}"
         + (f" {r['sampling']}" if r.get("sampling") else "")
         + f"; {r['checkpoints']} checkpoints x {r['policies_per_evaluation']} policies x "
         f"{r['episodes']} episodes x {r['horizon']} steps):",
@@ -251,9 +282,8 @@ def determinism_table(r) -> list[str]:
             f"{b['steps_per_s']:,.0f} | {e['speed_ratio']:.2f}x |"
         )
     return [
-        f"Bitwise reproducibility of MJX rollouts, `python benchmarks/determinism.py` "
-        f"({r['device']}; two identical calls of one compiled rollout, then the same with "
-        f"`{r['flag']}`):",
+        "Two identical calls of one compiled MJX rollout, then the same in a second process with "
+        f"`{r['flag']}` (XLA reads its flags once), one run of the benchmark; compile time apart:",
         "",
         "| env | episodes x steps | episodes differing | max return diff | differing, "
         "deterministic ops | steps/s | steps/s, deterministic ops | deterministic / default |",
@@ -276,11 +306,10 @@ def cache_table(r) -> list[str]:
         n = "" if n is None else str(sum(e.startswith("jit_evaluate") for e in n))
         rows.append(f"| {label} | {c} | {n} |")
     return [
-        f"Persistent compilation cache, `python benchmarks/compile_cache.py --env {r['env']}"
-        + (f" --algo {r['algo']}" if r["algo"] != "edp_td3" else "")
-        + f"` ({r['device']}; {r['programs']} batched evaluations of one structure, "
-        f"{r['policies_per_program']} policies each, physics {r['backend']}; compile = tracing, "
-        "lowering and XLA, each program in turn):",
+        f"{r['env']}, {r['algo']}: {r['programs']} batched evaluations of one structure, "
+        f"{r['policies_per_program']} policies each, physics {r['backend']}; each way a fresh "
+        "process, one after the other in one run of the benchmark; compile = tracing, lowering "
+        "and XLA, each program in turn (run times apart, in the JSON):",
         "",
         "| way | compile s per program | evaluation programs compiled |",
         "|---|---|---:|",
@@ -291,65 +320,233 @@ def cache_table(r) -> list[str]:
     ]
 
 
+def compaction_table(r) -> list[str]:
+    """`eval_compaction.py`: one batch vs stages of shrinking batches (synthetic lengths, or a
+    training run's checkpoint with `--run`)."""
+    labels = {
+        "one_batch": "one batch",
+        "whole_blocks": "stages of whole policy blocks",
+        "compacted": "stages (compaction)",
+    }
+    stages = {"compacted": r.get("stages"), "whole_blocks": r.get("stages_whole_blocks")}
+    if "run" in r:
+        what = (
+            f"`{r['run']}` at step {r['step']}: {r['seeds']} seeds x {r['episodes']} episodes in "
+            "one program, as the training loop evaluates"
+        )
+    else:
+        what = (
+            f"{r['env']}, {r['episodes']} episodes of lengths drawn from Exp({r['mean_length_drawn']:.0f}) "
+            f"(mean {r['lengths_mean']:.0f}, max {r['lengths_max']:.0f}) in a {r['horizon']}-step "
+            f"loop, policy blocks of {r['policy_block']}"
+        )
+    out = [
+        f"Evaluation with and without compaction, {what}; the ways side by side in one run, "
+        "compile time apart; env-steps count live steps only.",
+        "",
+        "| way | stages | seconds | env-steps/s | compile s |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for way, w in r["ways"].items():
+        st = stages.get(way)
+        st = " -> ".join(str(n) for n in st) if st else "—"
+        out.append(
+            f"| {labels.get(way, way)} | {st} | {w['seconds']:.1f} | {w['env_steps_per_s']:,.1f} | "
+            f"{w['compile_s']:.1f} |"
+        )
+    line = f"Ratio of run times, one batch / compaction: **{r['speedup']:.2f}x**"
+    if "speedup_over_whole_blocks" in r:
+        line += f" ({r['speedup_over_whole_blocks']:.2f}x over stages of whole blocks)"
+    out += ["", line + f"; the same episodes: {'yes' if r['same_episodes'] else 'NO'}."]
+    ps = r.get("policy_step")
+    if ps:
+        t = ps["seconds"]
+        out[-1] += (
+            f" One policy call on {r['policy_block']} episodes: {1e3 * t['one_key']:.1f} ms with "
+            f"one key, {1e3 * t['per_episode']:.1f} ms with a key per episode (what compaction "
+            "needs)."
+        )
+    return out
+
+
+def scaling_table(r) -> list[str]:
+    """`scaling.py`: weak scaling over the devices of one host."""
+    st = r["settings"]
+    out = [
+        f"Weak scaling over {len(r['devices'])} {r['platform']} devices of one process: N devices "
+        f"train N x {st['seeds_per_device']} {st['agent']} seeds (chunks of {st['chunk']} "
+        f"updates) and evaluate N x {st['episodes_per_device']} {st['env']} episodes of "
+        f"{st['horizon']} steps (physics {st['backend']}); efficiency = rate_N / (N x rate_1), "
+        "every device count in the same run; compile time apart.",
+        "",
+        "| devices | train it/s | it/s per seed | efficiency | compile s | eval env-steps/s | "
+        "efficiency | compile s |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for n in sorted(set(r.get("train", {})) | set(r.get("eval", {})), key=int):
+        t, e = r.get("train", {}).get(n), r.get("eval", {}).get(n)
+        cells = (
+            [
+                f"{t['iterations_per_s']:,.1f}",
+                f"{t['iterations_per_s_per_seed']:,.1f}",
+                f"{t['efficiency']:.2f}",
+                f"{t['compile_s']:.1f}",
+            ]
+            if t
+            else ["—"] * 4
+        )
+        cells += (
+            [f"{e['env_steps_per_s']:,.0f}", f"{e['efficiency']:.2f}", f"{e['compile_s']:.1f}"]
+            if e
+            else ["—"] * 3
+        )
+        out.append(f"| {n} | " + " | ".join(cells) + " |")
+    if r["platform"] == "cpu":
+        out += [
+            "",
+            "On CPU the XLA host devices share the machine's cores, so this checks the "
+            "mechanics of the split, not a speed-up.",
+        ]
+    return out
+
+
+# (file name pattern, title, table); `{}` is the device class, cpu or gpu.
 TABLES = (
-    ("env_throughput_{}.json", env_table),
-    ("env_throughput_{}_hopper.json", env_table),
-    ("env_throughput_{}_antmaze.json", env_table),
-    ("train_step_{}.json", train_table),
-    ("train_step_{}_seeds.json", train_table),
-    ("train_step_{}_cmdbuf.json", cmdbuf_table),
-    ("train_step_{}_h200.json", train_table),
-    ("eval_throughput_{}.json", eval_table),
-    ("generate_throughput_{}.json", gen_table),
-    ("grouped_training_{}.json", group_table),
-    ("checkpoint_batching_{}.json", batching_table),
-    ("determinism_{}.json", determinism_table),
-    ("compile_cache_{}_hopper.json", cache_table),
-    ("compile_cache_{}_antmaze.json", cache_table),
-    ("compile_cache_{}_walker2d.json", cache_table),
+    ("env_throughput_{}.json", "Env throughput", env_table),
+    ("env_throughput_{}_hopper.json", "Env throughput, hopper", env_table),
+    ("env_throughput_{}_hopper_h100.json", "Env throughput, hopper, on an H100", env_table),
+    ("env_throughput_{}_antmaze.json", "Env throughput, ant-maze large", env_table),
+    ("train_step_{}.json", "Training update", train_table),
+    ("train_step_{}_slower_host.json", "Training update, a slower machine", train_table),
+    ("train_step_{}_seeds.json", "Training update, seeds vmapped", train_table),
+    ("train_step_{}_cmdbuf.json", "Training update, XLA command buffers", cmdbuf_table),
+    ("train_step_{}_h200.json", "Training update, on an H200", train_table),
+    ("eval_throughput_{}.json", "Evaluation", eval_table),
+    ("eval_compaction_{}.json", "Evaluation compaction", compaction_table),
+    (
+        "eval_compaction_{}_substages.json",
+        "Evaluation compaction, sub-block stages",
+        compaction_table,
+    ),
+    ("eval_compaction_{}_run.json", "Evaluation compaction, a training run", compaction_table),
+    ("generate_throughput_{}.json", "Dataset generation", gen_table),
+    ("grouped_training_{}.json", "Grouped training", group_table),
+    ("checkpoint_batching_{}.json", "Checkpoint evaluation", batching_table),
+    ("determinism_{}.json", "Bitwise reproducibility of MJX rollouts", determinism_table),
+    ("compile_cache_{}_hopper.json", "Persistent compilation cache, hopper", cache_table),
+    ("compile_cache_{}_antmaze.json", "Persistent compilation cache, ant-maze", cache_table),
+    ("compile_cache_{}_walker2d.json", "Persistent compilation cache, walker2d", cache_table),
+    ("scaling_{}.json", "Scaling over devices", scaling_table),
 )
+
+KINDS = (("cpu", "CPU"), ("gpu", "One GPU"))
+
+INTRO = """# Benchmarks
+
+Generated by `python scripts/speed_tables.py` from the JSON results in `benchmarks/results/`
+(edit the script, not this page). Every table names its result file, the date it was measured,
+the device and the command that reproduces it.
+
+What each benchmark measures (a script in `benchmarks/`, `--help` for its options):
+- `env_throughput.py`: env-steps/s of our MJX envs at several batch sizes, against native MuJoCo
+  C on the same compiled model (one thread of `mj_step`, and `mujoco.rollout` on all cores).
+- `train_step.py`: gradient updates per second of EDP (TD3 / CRR / IQL), TD3+BC and Diffusion-QL
+  at the paper's sizes (batch 256, 3 x 256 networks), updates fused in `lax.scan`; FLOPs per
+  update, against a matmul roofline measured in the same run.
+- `eval_throughput.py`: env-steps/s of full policy evaluation (EAS over 50 candidates, each
+  drawn with the 15-step DPM-Solver of Lu et al. 2022, plus the physics) batched in one compiled
+  program, against the authors' way: one Gymnasium env and one jitted policy call per step.
+- `eval_compaction.py`: evaluation in one batch, which steps until its longest episode ends,
+  against stages of shrinking batches that set ended episodes aside.
+- `generate_throughput.py`: transitions/s of D4RL-style dataset generation (policy, physics and
+  recording), and the minutes for 1M transitions.
+- `grouped_training.py`: several datasets' runs in one compiled program, against one run's
+  program.
+- `checkpoint_batching.py`: a run's checkpoints evaluated one program each, as the training loop
+  does, against all in one program (`--deferred-eval`).
+- `determinism.py`: whether two identical calls of one compiled MJX rollout agree to the bit,
+  with and without XLA's deterministic GPU ops.
+- `compile_cache.py`: what XLA's persistent compilation cache saves on batched evaluations of one
+  structure.
+- `scaling.py`: training iterations/s and evaluation env-steps/s on 1, 2, 4, ... devices of one
+  host.
+
+How to read the tables: each ratio compares two ways measured side by side in one run of one
+benchmark on one machine (in one process, or in processes the benchmark starts one after the
+other where a way needs its own XLA flags or a fresh process), except the command-buffer line,
+which compares two runs on one machine. Compile time is timed apart from run time and is not part
+of any rate; the compile-cache benchmark is about compile time itself. A figure from another
+machine or card is in a table of its own, never in a ratio.
+"""
+
+CPU_NOTE = """On CPU the MJX (JAX) physics pays XLA's per-operation overhead on the 16 forward passes of
+an RK4 env step and reaches a fraction of one native MuJoCo thread; `backend="c"` runs MuJoCo C
+inside the same program, and is what evaluation and generation use on CPU. The EDP update and
+the EAS-50 x DPM-Solver-15 policy are compute-bound there (near the matmul roofline), so batching
+the evaluation gains about 2x over the sequential loop, not more."""
+
+
+def _device(r) -> str:
+    d = r.get("device") or f"{r['device_kind']} ({r['platform']})"
+    cores = r.get("cpu_cores") or r.get("cpu_count")
+    if cores and "cores" not in d:
+        d += f", {cores} cores"
+    return d
+
+
+def provenance(name: str, r) -> list[str]:
+    """The lines under a table's title: result file, date, device, command (and the file's
+    note). A result without `date` or `command` is refused: every table says how it was made."""
+    missing = [k for k in ("date", "command") if not r.get(k)]
+    if missing:
+        raise SystemExit(f"{name}: no {' or '.join(missing)} (the benchmarks write both)")
+    cmds = r["command"] if isinstance(r["command"], list) else [r["command"]]
+    run = "; ".join(f"`{c}`" for c in cmds)
+    lines = [
+        f"[`{name}`](../benchmarks/results/{name}), measured {r['date']} on {_device(r)}; "
+        + ("reproduce: " if len(cmds) == 1 else "reproduce (its runs, merged): ")
+        + run
+        + "."
+    ]
+    if r.get("note"):
+        lines[0] += " " + r["note"]
+    return lines
 
 
 def tables(kind: str) -> str:
     """Markdown of every table for one device class, `cpu` or `gpu` ('' when none)."""
     parts = []
-    for pattern, fn in TABLES:
-        r = _load(pattern.format(kind))
+    for pattern, title, fn in TABLES:
+        name = pattern.format(kind)
+        r = _load(name)
         if r is not None:
-            parts.append("\n".join(fn(r)))
+            parts.append("\n".join([f"### {title}", "", *provenance(name, r), "", *fn(r)]))
     return "\n\n".join(parts)
 
 
-def update_readme(path: str) -> None:
-    """Replace the text between `<!-- speed:KIND -->` and `<!-- /speed:KIND -->` markers."""
-    with open(path) as f:
-        text = f.read()
-    for kind in ("cpu", "gpu"):
-        begin, end = f"<!-- speed:{kind} -->", f"<!-- /speed:{kind} -->"
-        if begin not in text or end not in text:
-            raise SystemExit(f"{path}: no {begin} ... {end} markers")
+def render() -> str:
+    """The whole page: the introduction, then the CPU tables and the GPU tables."""
+    parts = [INTRO]
+    for kind, heading in KINDS:
         body = tables(kind)
-        if not body:
-            continue  # keep what is there (e.g. "not measured yet")
-        head, rest = text.split(begin, 1)
-        text = head + begin + "\n" + body + "\n" + end + rest.split(end, 1)[1]
-    with open(path, "w") as f:
-        f.write(text)
+        parts.append(f"## {heading}\n\n" + (body or "Not measured yet."))
+        if kind == "cpu" and body:
+            parts.append(CPU_NOTE)
+    return "\n\n".join(p.strip("\n") for p in parts) + "\n"
 
 
 def main(argv=None) -> int:
-    """Print the tables of one device class (`--gpu`, default cpu), or `--readme [PATH]`
-    to rewrite both sections of the README in place."""
-    argv = sys.argv[1:] if argv is None else argv
-    if "--readme" in argv:
-        rest = argv[argv.index("--readme") + 1 :]
-        update_readme(rest[0] if rest else os.path.join(RESULTS, "..", "..", "README.md"))
-        return 0
-    kind = "gpu" if "--gpu" in argv else "cpu"
-    body = tables(kind)
-    if not body:
-        print(f"(no {kind} results in {RESULTS})", file=sys.stderr)
-    print(body)
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--out", default=DOC, help="'-' for stdout (default: docs/benchmarks.md)")
+    args = p.parse_args(argv)
+    text = render()
+    if args.out == "-":
+        sys.stdout.write(text)
+    else:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w") as f:
+            f.write(text)
+        print(f"wrote {args.out}")
     return 0
 
 

@@ -2,7 +2,8 @@
 
 A push test drives the torso at a wall with an external force: with walls the torso stops at
 the wall face; on the bare floor (control) the same push carries it through, so the test fails
-if walls stop colliding (e.g. the MJX numeric-lookup trap of SPEC §4 zeroing contact slots).
+if walls stop colliding (e.g. MJX reading its culling numerics from the wrong slot, which
+zeroed the contact slots when ant.xml's own `init_qpos` numeric came first).
 """
 
 import jax
@@ -95,7 +96,7 @@ def test_wall_geoms_follow_the_map(maze):
     # D4RL's settings on the ant
     assert m.opt.timestep == 0.02 and m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     np.testing.assert_allclose(m.actuator_gear[:, 0], 30.0)
-    assert m.nnumeric == 2, "only MJX's culling numerics may be present (SPEC §4 trap)"
+    assert m.nnumeric == 2, "only MJX's culling numerics may be present (numeric-lookup trap)"
 
 
 def test_maze_cells_goals_and_bfs():
@@ -122,7 +123,7 @@ def test_maze_cells_goals_and_bfs():
     )
 
 
-def test_resets_and_goals_follow_spec():
+def test_resets_and_goals_follow_d4rl():
     keys = jax.random.split(jax.random.PRNGKey(1), 256)
     env = envs.make("ant_maze", maze="medium")
     s = jax.jit(jax.vmap(env.reset))(keys)

@@ -1,5 +1,5 @@
 """Dataset readers: D4RL and Minari files written here, the q-learning convention, locations,
-the `info` CLI, and every bad-input case of issue 4 (each must name the file and the key)."""
+the `info` CLI, and every bad-input case (each must name the file and the key)."""
 
 from __future__ import annotations
 

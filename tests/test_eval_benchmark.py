@@ -59,17 +59,23 @@ def test_grouped_training_benchmark_smoke(tmp_path):
 
 
 def test_speed_tables_render_the_committed_results(tmp_path):
-    """Every committed benchmark JSON renders, and the README's speed sections are its output."""
-    import shutil
-
+    """Every committed benchmark JSON is a table of docs/benchmarks.md with its date and command,
+    and the committed page is the script's output."""
     tables = _load_script("scripts/speed_tables.py")
     for kind in ("cpu", "gpu"):
         assert tables.tables(kind)  # each has at least one committed result
-    readme = tmp_path / "README.md"
-    shutil.copy(ROOT / "README.md", readme)
-    tables.update_readme(str(readme))
-    assert readme.read_text() == (ROOT / "README.md").read_text()  # regenerated = committed
+    out = tmp_path / "benchmarks.md"
+    assert tables.main(["--out", str(out)]) == 0
+    text = out.read_text()
+    assert text == (ROOT / "docs" / "benchmarks.md").read_text()  # regenerated = committed
+    results = ROOT / "benchmarks" / "results"
+    assert not list(results.glob("*.log"))  # results only: run logs are not committed
+    for path in sorted(results.glob("*.json")):
+        result = json.loads(path.read_text())
+        assert result["date"] and result["command"], path.name
+        assert f"[`{path.name}`]" in text, f"{path.name} has no table (speed_tables.TABLES)"
     assert "Grouped training" in tables.tables("cpu")
+    assert "side by side in one run" in text and "Compile time is timed apart" in text
 
 
 @pytest.mark.slow

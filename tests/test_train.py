@@ -221,7 +221,7 @@ def test_resume_refuses_changed_agent_preset(dataset, tmp_path):
     "override, message",
     [
         (dict(train=dict(steps=0)), "train.steps"),
-        (dict(train=dict(steps=45)), "multiple of train.chunk"),
+        (dict(train=dict(chunk=0)), "train.chunk"),
         (dict(eval=dict(backend="gpu")), "eval.backend"),
         (dict(sampling=dict(init_noise_scale=2.0)), "init_noise_scale"),
         (dict(algo=dict(name="ppo")), "algo.name"),

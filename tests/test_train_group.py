@@ -1,4 +1,4 @@
-"""Several datasets of one env in one compiled program (`train_cells`, issue 6): each cell's run
+"""Several datasets of one env in one compiled program (`train_cells`): each cell's run
 directory equals its solo run's (metrics, every checkpoint leaf) to float32 rounding (`group.py`
 says why not bit for bit); run_info names the runs that shared the program; a killed group
 resumes together (bit for bit), a cell of it resumes alone, and cells that cannot share a program

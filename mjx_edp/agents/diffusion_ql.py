@@ -1,4 +1,4 @@
-"""Diffusion-QL (Wang, Hunt & Zhou, ICLR 2023), the baseline EDP accelerates (SPEC §1.4).
+"""Diffusion-QL (Wang, Hunt & Zhou, ICLR 2023), the baseline EDP accelerates (Table 4).
 
 Diffusion-QL is the TD3-style diffusion policy without the action approximation: K = 5 steps of
 the vp schedule, the policy-improvement action drawn through the full DDPM reverse chain with

@@ -1,6 +1,6 @@
 """Efficient Diffusion Policies (Kang et al., NeurIPS 2023): a diffusion policy trained with
 L_diff (Eqn 5) plus a policy-improvement term evaluated at the action approximation a_hat0
-(Eqn 9), with TD3, CRR or IQL improvement (SPEC §1.3; appendix A.1-A.3, Alg. 1).
+(Eqn 9), with TD3, CRR or IQL improvement (appendix A.1-A.3, Alg. 1).
 
 Pure functions over an `EDPState` pytree:
     init(key, obs_dim, act_dim, config) -> state
@@ -235,7 +235,8 @@ def _expectile_step(state: EDPState, batch):
 
 def update(state: EDPState, batch: Transitions, key: jax.Array, eta: jax.Array | None = None):
     """One EDP training step (Alg. 1). TD3 / CRR: critics, then policy (with the new critics).
-    IQL: V, then policy, then Q (SPEC §1.3). Then the Polyak targets.
+    IQL: V, then policy, then Q (the authors' code; A.3: the updated V trains both Qs). Then
+    the Polyak targets.
 
     `eta`: the loss weight as a traced value instead of the config's constant, so that runs
     differing only in it (EDP-TD3 and diffusion BC, eta = 0) are one program's runs

@@ -1,4 +1,4 @@
-"""TD3+BC (Fujimoto & Gu 2021; appendix A.1, Eqns 14-16), the feed-forward baseline of SPEC §1.4.
+"""TD3+BC (Fujimoto & Gu 2021; appendix A.1, Eqns 14-16), the feed-forward baseline of Table 6.
 
 Actor loss `-lambda Q1(s, pi(s)) + (pi(s) - a)^2` with `lambda = alpha / mean|Q1|` (alpha = 2.5),
 TD target with target-policy smoothing (noise 0.2 clipped at 0.5), actor and targets updated every

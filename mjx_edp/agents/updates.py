@@ -1,7 +1,7 @@
 """Building blocks shared by the agents' updates, and `run_updates`: n updates fused in one scan.
 
 `run_updates` samples every batch inside the compiled loop from an on-device `Transitions`
-dataset (STYLE lesson 4: no host-to-device copy per step). It is pure, so it composes with
+dataset (no host-to-device copy per step). It is pure, so it composes with
 `jax.vmap` over seeds:
 
     step = jax.jit(jax.vmap(lambda s, k: run_updates(edp.update, s, data, k, 1000, 256)))
@@ -40,7 +40,7 @@ def polyak_if(cond: jax.Array, target, online, tau: float):
 
 
 def transform_reward(reward: jax.Array, kind: str) -> jax.Array:
-    """Antmaze reward transforms (SPEC §1.3): IQL uses r - 1, TD3/CRR use (r - 0.5) * 4."""
+    """Antmaze reward transforms (authors' code): IQL uses r - 1, TD3/CRR use (r - 0.5) * 4."""
     if kind == "none":
         return reward
     if kind == "minus_one":

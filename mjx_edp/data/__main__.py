@@ -1,8 +1,9 @@
 """`python -m mjx_edp.data info PATH_OR_NAME` and `python -m mjx_edp.data generate NAME`.
 
-`info` prints one JSON object. Counts of `reward_sum`, `terminals`, `timeouts` are over the rows
-as stored (comparable with D4RL's published numbers); `transitions` is what training gets after
-D4RL's q-learning convention (`d4rl` module doc), and `notes` says what that dropped or changed.
+`info` prints one JSON object, indented (`--jsonl`: on one line, for scripts). Counts of
+`reward_sum`, `terminals`, `timeouts` are over the rows as stored (comparable with D4RL's
+published numbers); `transitions` is what training gets after D4RL's q-learning convention
+(`d4rl` module doc), and `notes` says what that dropped or changed.
 Bad input exits with status 1 and one line on stderr naming the file, the key and the problem.
 `info` does not import JAX, so it is quick.
 """
@@ -20,7 +21,7 @@ from mjx_edp.data import registry, scores
 from mjx_edp.data.d4rl import TIMEOUT_MODES, qlearning_rows
 from mjx_edp.data.errors import DatasetError
 
-TRAINING_CLIP = 0.999  # SPEC §1.1; applied by dataset.prepare_for_training, only counted here
+TRAINING_CLIP = 0.999  # applied by dataset.prepare_for_training, only counted here
 
 
 def info(path_or_name: str, timeouts: str = "auto") -> dict[str, Any]:
@@ -87,6 +88,9 @@ def main(argv: list[str] | None = None) -> int:
     p_info.add_argument(
         "--timeouts", choices=TIMEOUT_MODES, default="auto", help="see mjx_edp.data.d4rl"
     )
+    p_info.add_argument(
+        "--jsonl", action="store_true", help="print the summary on one line (for scripts)"
+    )
     p_gen = sub.add_parser("generate", help="generate a D4RL-style dataset in MJX into the cache")
     p_gen.add_argument("name", choices=list(registry.DATASETS), metavar="NAME")
     p_gen.add_argument("--transitions", type=int, default=None, help="fewer than D4RL's size")
@@ -96,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "info":
-            print(json.dumps(info(args.dataset, args.timeouts), indent=2))
+            print(json.dumps(info(args.dataset, args.timeouts), indent=None if args.jsonl else 2))
         else:
             options = {
                 k: v

@@ -1,6 +1,6 @@
 """D4RL's flat HDF5 layout: reading, writing, and `qlearning_dataset`'s transition convention.
 
-Layout (D4RL v2, SPEC §3.1): one row per environment step, keys `observations` (N, obs_dim),
+Layout (D4RL v2, Fu et al. 2020): one row per environment step, keys `observations` (N, obs_dim),
 `actions` (N, act_dim), `rewards` (N,), `terminals` (N,) bool, `timeouts` (N,) bool, optional
 `next_observations` (N, obs_dim), `infos/qpos`, `infos/qvel`, `infos/goal`, and `metadata/*`.
 `FlatDataset` holds that layout in numpy; the Minari reader produces the same class.

@@ -41,7 +41,7 @@ def sample_batch(data: Transitions, key: jax.Array, batch_size: int) -> Transiti
 
 
 def prepare_for_training(data: Transitions, clip: float = 0.999) -> Transitions:
-    """Clip actions to [-clip, clip] (SPEC §1.1: so that the box clip never sees exactly ±1).
+    """Clip actions to [-clip, clip] (so that the box clip never sees exactly ±1).
 
     Runs on numpy after the readers' checks; actions beyond the readers' tolerance of [-1, 1]
     are an error here too, never clipped quietly. The number of clipped entries is logged.
@@ -103,7 +103,7 @@ def reward_scale(data: Transitions, kind: str, source=None) -> float:
 
 
 def to_device(data: Transitions, device=None) -> Transitions:
-    """Copy a numpy `Transitions` to the device once, as float32 jnp arrays (lesson 4).
+    """Copy a numpy `Transitions` to the device once, as float32 jnp arrays (no copy per step).
     `device`: a device or a sharding (`parallel.replicated(mesh)`: a copy on every device)."""
     return jax.tree.map(lambda x: jax.device_put(np.asarray(x, np.float32), device), data)
 

@@ -1,6 +1,6 @@
 """Minari datasets (HDF5 storage) read with h5py alone — the `minari` package is not needed.
 
-Layout (Minari 0.4–0.5, SPEC §3.1): `<root>/<namespace>/<name>-vN/data/main_data.hdf5` next to
+Layout (Minari 0.4–0.5): `<root>/<namespace>/<name>-vN/data/main_data.hdf5` next to
 `data/metadata.json`; one group `episode_{i}` per episode holding `observations` (T+1 rows: the
 last is the state after the final step), `actions`, `rewards` (float64), `terminations`,
 `truncations` (T rows each) and `infos` (often empty; ignored here).

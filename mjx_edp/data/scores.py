@@ -1,4 +1,4 @@
-"""D4RL normalized scores (SPEC §1.6) and per-episode returns of a flat dataset.
+"""D4RL normalized scores (Fu et al. 2020) and per-episode returns of a flat dataset.
 
 `normalized_score = 100 * (return - ref_min) / (ref_max - ref_min)` with D4RL's reference returns
 (random and expert policies, v2 tasks). Ant-maze uses (0, 1): an evaluation episode ends at the

@@ -19,7 +19,7 @@ def _at(table, k: jax.Array, like: jax.Array) -> jax.Array:
 
 
 def q_sample(schedule: Schedule, a0: jax.Array, k: jax.Array, eps: jax.Array) -> jax.Array:
-    """a_k = sqrt(abar_k) a_0 + sqrt(1 - abar_k) eps  (the forward process, SPEC §1.1)."""
+    """a_k = sqrt(abar_k) a_0 + sqrt(1 - abar_k) eps  (the forward process, Ho et al. 2020)."""
     return _at(schedule.sqrt_abar, k, a0) * a0 + _at(schedule.sqrt_one_minus_abar, k, a0) * eps
 
 
@@ -34,7 +34,7 @@ def approximate_action(
     """a_hat0 = a_k / sqrt(abar_k) - sqrt(1/abar_k - 1) eps_theta, Eqn 9.
 
     Why: it reuses the single forward pass of L_diff, so policy improvement needs no reverse chain.
-    Clipped to the action box [-1, 1] (SPEC §1.2) because the critic is only trained inside it.
+    Clipped to the action box [-1, 1] because the critic is only trained inside it.
     """
     a0 = (
         _at(schedule.sqrt_recip_abar, k, a_k) * a_k

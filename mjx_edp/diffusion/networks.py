@@ -1,4 +1,4 @@
-"""All networks of the package, as Flax Linen modules (SPEC §1.1, §1.3, §1.4).
+"""All networks of the package, as Flax Linen modules (3-layer MLPs of 256, appendix C.5).
 
 - `NoiseNet`: eps_theta(a_k, k; s) = MLP(concat(s, a_k, time_embedding(k))), 3 x 256 mish.
 - `MLP`: the shared body of the critics Q(s, a), the IQL value V(s) and the TD3+BC actor.
@@ -46,7 +46,7 @@ class MLP(nn.Module):
 
 
 def sinusoidal_embedding(k: jax.Array, dim: int = 16) -> jax.Array:
-    """concat(cos(k w_i), sin(k w_i)), w_i = exp(-ln(10000) i / (dim/2)), i < dim/2 (SPEC §1.1)."""
+    """concat(cos(k w_i), sin(k w_i)), w_i = exp(-ln(10000) i / (dim/2)), i < dim/2."""
     half = dim // 2
     freqs = jnp.exp(-jnp.log(10000.0) * jnp.arange(half, dtype=jnp.float32) / half)
     arg = k[..., None].astype(jnp.float32) * freqs

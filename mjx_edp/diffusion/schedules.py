@@ -1,4 +1,4 @@
-"""Noise schedules of the discrete forward process q(a_k | a_0) (SPEC §1.1).
+"""Noise schedules of the discrete forward process q(a_k | a_0).
 
 `linear` is DDPM's (Ho et al. 2020), rescaled by 1000/K so that any K spans the same noise range
 (EDP uses K = 1000); `cosine` is improved-DDPM's (Nichol & Dhariwal 2021, s = 0.008, beta <= 0.999);

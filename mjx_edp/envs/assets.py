@@ -30,8 +30,9 @@ def gymnasium_asset(filename: str) -> str:
 def load_spec(filename: str) -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_file(gymnasium_asset(filename))
     # MJX reads its culling options (`max_geom_pairs`, `max_contact_points`) from numeric_data by
-    # *object id*, which is only right when no other numeric precedes them (SPEC §4 trap): drop
-    # any numerics the asset ships (ant.xml has `init_qpos`).
+    # *object id*, which is only right when no other numeric precedes them (with ant.xml's
+    # `init_qpos` first, mujoco-mjx 3.17 made zero contact slots and the ant fell through the
+    # floor): drop any numerics the asset ships.
     for numeric in list(spec.numerics):
         spec.delete(numeric)
     return spec

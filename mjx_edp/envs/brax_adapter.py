@@ -10,7 +10,7 @@ first state into every new episode, ours draws a fresh random initial state each
 keeps `info["truncation"]` (time limit) apart from termination as Brax's learners expect.
 
 Brax 0.14.2's PPO/SAC call `jax.device_put_replicated`, which jax 0.10 removed;
-`install_jax_compat()` restores it as a stacked `jax.device_put` before training (SPEC §4).
+`install_jax_compat()` restores it as a stacked `jax.device_put` before training.
 """
 
 from __future__ import annotations

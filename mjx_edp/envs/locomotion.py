@@ -1,4 +1,4 @@
-"""D4RL gym-locomotion tasks in MJX: hopper, walker2d, halfcheetah (gym v2 semantics, SPEC §2.1).
+"""D4RL gym-locomotion tasks in MJX: hopper, walker2d, halfcheetah (gym v2 semantics).
 
 Models are Gymnasium's packaged `hopper.xml`, `walker2d.xml`, `half_cheetah.xml` (converted from
 gym's v2 files), loaded at run time. Rewards, terminations, observations and reset noise follow

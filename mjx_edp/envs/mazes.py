@@ -1,7 +1,7 @@
 """Ant-maze maps (D4RL antmaze-v2 layouts), cell geometry, and a breadth-first waypoint planner.
 
 Map legend: `#` wall, `.` free, `R` reset cell, `G` evaluation goal cell. Cell (row, col) has its
-centre at `x = 4 col - 4`, `y = 4 row - 4` (SPEC §2.2), so the reset cell R = (1, 1) sits at the
+centre at `x = 4 col - 4`, `y = 4 row - 4` (D4RL's layout), so the reset cell R = (1, 1) sits at the
 origin, and walls are 4 x 4 x 2 m boxes.
 """
 
@@ -40,9 +40,9 @@ _MAPS = {
     ],
 }
 
-# Hand-picked goal cells of D4RL's "play" datasets, as (x, y) cell centres (SPEC §2.2).
-# SPEC lists medium (20, 4), which is a wall cell under x = 4 col - 4, y = 4 row - 4 (row 2,
-# col 6); its transpose (4, 20) is free and is what we use. tests/test_mazes.py checks that
+# Hand-picked goal cells of D4RL's "play" datasets, as (x, y) cell centres (Fu et al. 2020).
+# Medium's (20, 4), read as (x, y), is a wall cell under x = 4 col - 4, y = 4 row - 4 (row 2,
+# col 6); its transpose (4, 20) is free and is what we use. tests/test_ant_maze.py checks that
 # every play goal is a free cell.
 _PLAY_GOALS_XY = {
     "umaze": [(0.0, 8.0)],

@@ -1,6 +1,6 @@
-"""Scores from evaluation returns (SPEC §1.6): D4RL normalized score, OMS ("best": the maximum over
-a run's evaluations) and RAT ("average": the mean of its last 10 evaluations), per seed and then
-mean ± std over seeds."""
+"""Scores from evaluation returns (the metrics of Table 5): D4RL normalized score, OMS ("best":
+the maximum over a run's evaluations) and RAT ("average": the mean of its last 10 evaluations),
+per seed and then mean ± std over seeds."""
 
 from __future__ import annotations
 

@@ -4,6 +4,11 @@ Hydra composes `mjx_edp/conf/config.yaml` (config groups `env/` and `algo/`); `-
 comma-separated values. The composed tree becomes a typed `RunConfig`; bad values, unknown
 datasets, misfit dataset shapes and unreadable checkpoints end with one line on stderr and exit
 status 2 (a non-finite loss: 3), with no traceback and nothing overwritten.
+
+Where a run goes is ours, not Hydra's: `run_dir=DIR` (resumed when DIR holds the same run), or
+`name=NAME` under `runs_root=DIR` (default `runs/`). Hydra's own `hydra.run.dir`,
+`hydra.sweep.dir` and `hydra.sweep.subdir` would be silently ignored, so they are refused before
+anything runs (one line naming the key to use instead, exit status 2).
 """
 
 from __future__ import annotations
@@ -21,9 +26,34 @@ from mjx_edp.train.config import ConfigError, RunConfig
 
 register_base()
 
+# Hydra's output-directory keys, and what to set instead: the run directory is RunConfig's.
+HYDRA_DIR_KEYS = {
+    "hydra.run.dir": "set run_dir=DIR instead",
+    "hydra.sweep.dir": "set runs_root=DIR instead (a sweep's jobs each get a directory under it)",
+    "hydra.sweep.subdir": "name the jobs with name=... instead (each a directory under runs_root)",
+}
+
+
+def hydra_dir_error(argv: list[str]) -> str | None:
+    """The message refusing a Hydra output-directory override in `argv`, or None."""
+    for arg in argv:
+        key = arg.split("=", 1)[0].lstrip("+~")
+        if key in HYDRA_DIR_KEYS:
+            return f"{key} is not used by mjx_edp.train; {HYDRA_DIR_KEYS[key]}"
+    return None
+
+
+def main() -> None:
+    """The CLI: refuses Hydra's directory keys before Hydra creates them, then runs Hydra."""
+    error = hydra_dir_error(sys.argv[1:])
+    if error is not None:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    _train_main()
+
 
 @hydra.main(version_base=None, config_path="../conf", config_name="config")
-def main(cfg: DictConfig) -> None:
+def _train_main(cfg: DictConfig) -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     for noisy in ("absl", "jax", "orbax"):
         logging.getLogger(noisy).setLevel(logging.WARNING)

@@ -1,7 +1,7 @@
 """Checkpoints: orbax's `CheckpointManager` under `RUN_DIR/checkpoints/<step>/`, each holding the
 full `TrainState` (every network's params, optimiser states, step, RNG keys, normalizer stats) and a
 JSON item with the resolved config, the env's shapes and the evaluation history (so OMS and RAT
-continue across a resume). STYLE lesson 8; `load_policy(path)` is the one way to get a policy
+continue across a resume). `load_policy(path)` is the one way to get a policy
 back. Orbax writes each step to a temporary directory and renames it when complete, so a run
 killed mid-save leaves the previous checkpoint intact.
 """

@@ -1,4 +1,4 @@
-"""The run configuration: typed, frozen dataclasses are the source of truth (STYLE lesson 5).
+"""The run configuration: typed, frozen dataclasses are the source of truth.
 
 Hydra's YAML files (`mjx_edp/conf/`) only select a config group (`env=`, `algo=`) and override
 fields; `RunConfig.from_dict` turns the composed tree into these dataclasses and `validate`
@@ -10,13 +10,19 @@ Defaults that depend on other keys are resolved here, once (`resolve`):
 - `algo.name: auto`: `edp_iql` for ant_maze, `edp_td3` for locomotion (the paper's choices);
 - `sampling.method: auto`: the agent's own evaluation sampler (DPM-Solver for EDP, DDPM for
   Diffusion-QL), with EAS over `sampling.num_candidates` (50, Alg. 2);
-- `eval.backend: auto`: MuJoCo C physics (`c`) on CPU, MJX on accelerators.
+- `eval.backend: auto`: MuJoCo C physics (`c`) on CPU, MJX on accelerators;
+- `train.chunk`: evaluations, checkpoints and the last step fall between compiled chunks, so the
+  chunk is the largest divisor of `eval.every`, `train.checkpoint_every` and `train.steps` that
+  is at most the value given (`eval.every=200` trains in chunks of 200, not the default 1000);
+  a chunk that already divides them is kept, so such configs give the same results as ever.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import logging
+import math
 from typing import Any
 
 import jax
@@ -24,6 +30,8 @@ import jax
 from mjx_edp.agents.registry import AGENT_NAMES
 from mjx_edp.data import registry as data_registry
 from mjx_edp.envs.registry import ENV_NAMES
+
+log = logging.getLogger(__name__)
 
 
 class ConfigError(ValueError):
@@ -47,7 +55,8 @@ class AlgoSection:
 @dataclasses.dataclass(frozen=True)
 class TrainSection:
     steps: int = 10_000
-    chunk: int = 1000  # updates fused in one compiled `lax.scan` between host visits
+    chunk: int = 1000  # updates fused in one compiled `lax.scan` between host visits; at most
+    # this many: `resolve` lowers it to divide eval.every, checkpoint_every and steps
     checkpoint_every: int | None = None  # None -> eval.every
     keep_checkpoints: int | None = None  # None keeps all (the eval CLI evaluates them)
 
@@ -155,9 +164,27 @@ class RunConfig:
         if ev.policy_block is None:
             block = 25 if jax.default_backend() == "cpu" else ev.episodes
             ev = dataclasses.replace(ev, policy_block=block)
-        out = dataclasses.replace(self, dataset=dataset, algo=algo, eval=ev)
+        train = self.train
+        chunk = fitting_chunk(train.chunk, self.chunk_intervals())
+        if chunk != train.chunk:
+            log.info(
+                "train.chunk=%d -> %d: the largest chunk that divides eval.every, "
+                "train.checkpoint_every and train.steps (%s)",
+                train.chunk,
+                chunk,
+                ", ".join(str(n) for n in self.chunk_intervals()),
+            )
+            train = dataclasses.replace(train, chunk=chunk)
+        out = dataclasses.replace(self, dataset=dataset, algo=algo, train=train, eval=ev)
         out.validate_resolved()
         return out
+
+    def chunk_intervals(self) -> tuple[int, int, int]:
+        """The step counts a chunk must divide: the loop evaluates every `eval.every` updates,
+        checkpoints every `train.checkpoint_every` (default: eval.every) and stops at
+        `train.steps`, each between two compiled chunks."""
+        every = self.train.checkpoint_every or self.eval.every
+        return (self.eval.every, every, self.train.steps)
 
     # ---------------------------------------------------------------- validation
 
@@ -212,17 +239,6 @@ class RunConfig:
             )
 
     def validate_resolved(self) -> None:
-        every = self.train.checkpoint_every or self.eval.every
-        for key, value in (("eval.every", self.eval.every), ("train.checkpoint_every", every)):
-            if value % self.train.chunk:
-                raise ConfigError(
-                    f"{key}={value} must be a multiple of train.chunk={self.train.chunk} "
-                    "(evaluations and checkpoints happen between compiled chunks)"
-                )
-        if self.train.steps % self.train.chunk:
-            raise ConfigError(
-                f"train.steps={self.train.steps} must be a multiple of train.chunk={self.train.chunk}"
-            )
         spec = data_registry.dataset_spec(self.dataset) if self.dataset else None
         if spec is None and self.dataset_path is None:
             raise ConfigError(
@@ -254,6 +270,21 @@ class RunConfig:
         for key in ("run_dir", "runs_root", "name", "progress", "parallel"):
             d.pop(key)
         return d
+
+
+def fitting_chunk(chunk: int, intervals) -> int:
+    """The largest divisor of every one of `intervals` (positive step counts) that is at most
+    `chunk`: `chunk` itself when it divides them all."""
+    common = 0
+    for n in intervals:
+        common = math.gcd(common, int(n))
+    if common <= chunk:
+        return common
+    best = 1
+    for d in range(1, math.isqrt(common) + 1):
+        if common % d == 0:
+            best = max([best] + [c for c in (d, common // d) if c <= chunk])
+    return best
 
 
 def _choice(key: str, value: Any, valid) -> None:

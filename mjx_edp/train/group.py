@@ -1,4 +1,4 @@
-"""Several runs in one compiled program (issue 6: "batch whole rows of the table"): the datasets of
+"""Several runs in one compiled program (a whole row of a results table at once): the datasets of
 one env, trained with one algorithm and one configuration. Each dataset is a *cell*; its seeds
 and those of the other cells lie on one flat run axis (cells x seeds, cell-major) that the
 program `vmap`s over, as a solo run's program does over its seeds; the devices split that axis.

@@ -1,4 +1,4 @@
-"""What every run records about where it ran (STYLE lesson 10): git revision, package versions,
+"""What every run records about where it ran: git revision, package versions,
 device, and compile time apart from run time; plus the learning-curve plot."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""One metrics interface (STYLE lesson 9): `MetricSink.write(step, {namespaced: value})` goes to
+"""One metrics interface: `MetricSink.write(step, {namespaced: value})` goes to
 `metrics.jsonl` (always) and TensorBoard. On resume both are rewound to the checkpoint's step:
 JSONL lines after it are dropped, and TensorBoard purges the events after it."""
 

@@ -1,6 +1,6 @@
-"""Ant-maze data collection pieces (SPEC §3.2): the BFS waypoint planner, the goal-reaching
-controller's input, the noisy collection policy, reward relabelling, and the goal-reaching env
-the controller is trained in.
+"""Ant-maze data collection pieces (D4RL's recipe, Fu et al. 2020): the BFS waypoint planner,
+the goal-reaching controller's input, the noisy collection policy, reward relabelling, and the
+goal-reaching env the controller is trained in.
 
 Planner: breadth-first search over free cells from the goal cell (`mazes.next_cell_table`, one
 table for every goal so the goal can be drawn inside the compiled program). From the ant's cell

@@ -1,4 +1,4 @@
-"""A jitted, vmapped data collector: B envs rolled in one `lax.scan` per chunk (SPEC §3.2).
+"""A jitted, vmapped data collector: B envs rolled in one `lax.scan` per chunk.
 
     data = collect(env, policy_fn, params, n_transitions=10_000, num_envs=64, seed=0)
 

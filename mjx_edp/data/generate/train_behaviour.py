@@ -3,7 +3,7 @@
     python -m mjx_edp.data.generate.train_behaviour hopper --steps 3000000 \
         --out mjx_edp/data/generate/policies            # on a GPU (prints this when on CPU)
 
-D4RL's recipe (SPEC §3.2): SAC, 2 x 256 ReLU tanh-Gaussian actor, actions *sampled*. Brax's SAC
+D4RL's recipe (Fu et al. 2020): SAC, 2 x 256 ReLU tanh-Gaussian actor, actions *sampled*. Brax's SAC
 (`brax_adapter.sac_train`, fresh auto-resets) checkpoints `(normalizer, policy)` after every
 training epoch (`--snapshots` of them, orbax, in a temporary directory). Each snapshot is
 converted to our policy format (`policy.from_brax`, checked against Brax's own inference
