@@ -270,9 +270,17 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
     args.argv = argv
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        datefmt="%H:%M:%S",
+    )
     for noisy in ("absl", "jax", "orbax"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
+    # orbax warns twice at every read-only checkpoint manager the evaluation opens
+    logging.getLogger("absl").addFilter(
+        lambda r: "read_only=True" not in r.getMessage() and "read only" not in r.getMessage()
+    )
     from mjx_edp.data.errors import DatasetError
     from mjx_edp.experiments.runner import ExperimentError
     from mjx_edp.train.checkpoint import CheckpointError

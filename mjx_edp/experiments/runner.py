@@ -613,44 +613,71 @@ def episode_plan(
     return [(n, xs) for n, xs in ((cfg.eval.episodes, head), (final_episodes, tail)) if xs]
 
 
+def _scores_by_step(out: dict, part, results, n: int, record_xy: bool, cfgs) -> None:
+    for (i, xs), res in zip(part, results, strict=True):
+        per_seed = np.asarray(res["scores"], np.float64).mean(-1)  # (checkpoints, seeds)
+        rates = np.asarray(res["flipped"], np.float64).mean(-1) if "flipped" in res else None
+        for j, x in enumerate(xs):
+            out.setdefault(i, {})[x] = {
+                "per_seed": per_seed[j].tolist(),
+                "flipped": None if rates is None else rates[j].tolist(),
+                "episodes": n,
+            }
+        if record_xy and cfgs[i].train.steps in xs:
+            out[i][cfgs[i].train.steps]["res"] = res
+
+
 def _evaluate_plan(
     cfgs: list[RunConfig],
     todo: list[tuple[int, list[int]]],
     final_episodes: int | None,
-    overrides: dict | None = None,
+    one_sample: bool = False,
     record_xy: bool = False,
-) -> tuple[dict[int, dict[int, dict]], dict]:
-    """Evaluate each (index in cfgs, steps) of `todo` by `episode_plan`, one batched program per
-    episode count (and `batch.program_key`), with the training runs' own evaluation keys;
-    `overrides`: `sampling.*` replaced for every run. ({index: {step: {"per_seed", "flipped",
-    "res"}}}, the timing summed over the programs)."""
+) -> tuple[dict[int, dict[int, dict]], dict[int, dict[int, dict]], dict]:
+    """Evaluate each (index in cfgs, steps) of `todo` by `episode_plan`: one batched program per
+    episode count (and `batch.program_key`), with the training runs' own evaluation keys; with
+    `one_sample`, the same loaded checkpoints of the runs that sample actions once more with
+    num_candidates=1. ({index: {step: {"per_seed", "flipped", "episodes", "res"}}} for the
+    runs' own sampler and for one sample, the timing summed over the programs)."""
     by_episodes: dict[int, list[tuple[int, list[int]]]] = {}
     for i, missing in todo:
         for n, xs in episode_plan(cfgs[i], missing, final_episodes):
             by_episodes.setdefault(n, []).append((i, xs))
-    out: dict[int, dict[int, dict]] = {i: {} for i, _ in todo}
-    timing = {"compile_s": 0.0, "run_s": 0.0, "env_steps": 0.0, "programs": 0}
+    evals: dict[int, dict[int, dict]] = {i: {} for i, _ in todo}
+    single: dict[int, dict[int, dict]] = {}
+    timing = {"compile_s": 0.0, "run_s": 0.0, "env_steps": 0.0, "programs": 0, "load_s": 0.0}
+    backend = cfgs[0].eval.backend
+
+    def evaluate(runs, n, xy, what):
+        results, t = batch.evaluate_runs(runs, n, None, backend, record_xy=xy)
+        for k in ("compile_s", "run_s", "env_steps", "programs"):
+            timing[k] += t[k]
+        policies = sum(len(r.steps) * r.config.num_seeds for r in runs)
+        log.info(
+            "evaluated %d checkpoints x seeds x %d episodes (%s): compile %.1f s, run %.1f s",
+            policies, n, what, t["compile_s"], t["run_s"],
+        )  # fmt: skip
+        return results
+
     for n, part in sorted(by_episodes.items()):
+        t = time.perf_counter()
         runs = [batch.load_run(cfgs[i].run_dir, xs) for i, xs in part]
-        if overrides:
-            runs = [batch.with_sampling(r, overrides) for r in runs]
+        load_s = time.perf_counter() - t
+        timing["load_s"] += load_s
+        log.info("loaded %d checkpoints in %.1f s", sum(len(xs) for _, xs in part), load_s)
         # ant-maze torso paths only where a run's last step is evaluated (the report's picture)
         xy = record_xy and any(cfgs[i].train.steps in xs for i, xs in part)
-        results, t = batch.evaluate_runs(runs, n, None, cfgs[0].eval.backend, record_xy=xy)
-        for k in timing:
-            timing[k] += t[k]
-        for (i, xs), res in zip(part, results, strict=True):
-            per_seed = np.asarray(res["scores"], np.float64).mean(-1)  # (checkpoints, seeds)
-            rates = np.asarray(res["flipped"], np.float64).mean(-1) if "flipped" in res else None
-            for j, x in enumerate(xs):
-                out[i][x] = {
-                    "per_seed": per_seed[j].tolist(),
-                    "flipped": None if rates is None else rates[j].tolist(),
-                    "episodes": n,
-                }
-            if xy and cfgs[i].train.steps in xs:
-                out[i][cfgs[i].train.steps]["res"] = res
-    return out, timing
+        _scores_by_step(evals, part, evaluate(runs, n, xy, "their sampler"), n, xy, cfgs)
+        if one_sample:
+            sampled = [
+                k for k, (i, _) in enumerate(part) if build_agent(cfgs[i]).eval_sampling is not None
+            ]
+            if sampled:
+                ones = [batch.with_sampling(runs[k], {"num_candidates": 1}) for k in sampled]
+                results = evaluate(ones, n, False, "one sample")
+                _scores_by_step(single, [part[k] for k in sampled], results, n, False, cfgs)
+        del runs
+    return evals, single, timing
 
 
 def _deferred_evaluation(
@@ -675,14 +702,7 @@ def _deferred_evaluation(
     # Ant-maze: the torso paths too, for the report's trajectory pictures (an extra output of
     # the same program, not another compile; the scores are unchanged).
     record_xy = cfgs[0].env.name == "ant_maze"
-    evals, timing = _evaluate_plan(cfgs, todo, final_episodes, record_xy=record_xy)
-    single: dict[int, dict[int, dict]] = {}
-    if one_sample:
-        sampled = [(i, xs) for i, xs in todo if build_agent(cfgs[i]).eval_sampling is not None]
-        if sampled:
-            single, t = _evaluate_plan(cfgs, sampled, final_episodes, {"num_candidates": 1})
-            for k in ("compile_s", "run_s", "env_steps", "programs"):
-                timing[k] += t[k]
+    evals, single, timing = _evaluate_plan(cfgs, todo, final_episodes, one_sample, record_xy)
     out = {}
     for i, missing in todo:
         rec, got, cfg = recorded[i], evals[i], cfgs[i]

@@ -142,6 +142,7 @@ def train_cost(run_dir: Path, deferred: dict | None = None) -> dict[str, Any]:
             "steps": [int(x) for x in deferred["evaluated_steps"]],
             "compile_s": round(t["compile_s"], 3),
             "run_s": round(t["run_s"], 3),
+            "load_s": round(t.get("load_s", 0.0), 3),
             "programs": t.get("programs", 1),
             "share": round(share, 4),
         }
