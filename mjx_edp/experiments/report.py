@@ -587,7 +587,7 @@ def pending_section(sums: Summaries) -> list[str]:
     pending = sum(g["train"] + g["evaluate"] for g in groups.values())
     lines = [
         f"{pending} cells without a summary, by the command that would run them on one GPU, "
-        f"`OUT=$OUT bash scripts/gpu/run_cells.sh all SECONDS {steps} SELECTION` (size SECONDS "
+        f"`OUT=DIR bash scripts/gpu/run_cells.sh all SECONDS {steps} SELECTION` (size SECONDS "
         "from the measured walls under Cost; `+` runs two selections side by side):",
         "",
         "| env | algorithm | training cells | evaluation cells | selection |",

@@ -133,7 +133,7 @@ class RunRecord:
 
     def progress(self, step: int, run_s: float) -> None:
         """Record the session's time up to the checkpoint just saved, so that a session killed
-        later (SIGKILL, a lent machine taken back) still counts the work it kept; `close`
+        later (SIGKILL, a machine taken away) still counts the work it kept; `close`
         replaces it with the whole session's."""
         if self.session is not None:
             self.session.update(to_step=step, run_s=round(run_s, 3), closed=False)

@@ -96,7 +96,7 @@ DATASETS=$(echo $SEL_DATASETS | tr ' ' '\n' | sort -u | xargs)
 echo "datasets: $DATASETS" | log
 # ALSO_GENERATE (env): datasets a later command will need, generated in the background on the
 # CPU cores from the start of this command, niced below the foreground's own datasets and
-# training (a warm machine keeps ~/.cache/mjx_edp for its next command; ant-maze's
+# training (the machine keeps ~/.cache/mjx_edp for its next command; ant-maze's
 # 1M-transition datasets cost ~5x locomotion's in C physics). One already cached or in this
 # command's own list is skipped. Waited for until the budget, then stopped: the writer renames
 # only a finished file into place, so a cut one is simply absent.

@@ -20,7 +20,7 @@ policies (`policy.py`); the value net is 2 x 256 too. At the end the success rat
 collection policy in every maze is measured (`antmaze_success`) and stored in the sidecar.
 
 Training in segments (`--checkpoint-dir DIR`, then `--resume`): a controller needs more PPO steps
-than one 10-minute GPU command gives, so each command trains one segment under `--time-budget`
+than one GPU job of a fixed length gives, so each command trains one segment under `--time-budget`
 and Brax saves (normalizer, policy, value) after every evaluation in `DIR/segment-KK/STEP`; the
 next command restores the latest of them (`restore_checkpoint_path`) and goes on. Adam's moments
 restart with each segment (Brax saves no optimizer state), which PPO, on-policy and without a
