@@ -19,10 +19,10 @@ COV = np.array([[0.25, 0.1], [0.1, 0.2]])
 N = 20000
 
 
-def exact_eps_fn(schedule):
+def exact_eps_fn(schedule, mu=MU):
     ts, la = (jnp.asarray(v, jnp.float32) for v in sch.continuous_tables(schedule))
     d, u = (jnp.asarray(v, jnp.float32) for v in np.linalg.eigh(COV))
-    mu = jnp.asarray(MU, jnp.float32)
+    mu = jnp.asarray(mu, jnp.float32)
 
     def eps_fn(x, k):
         t = (k + 1.0) / schedule.num_steps
@@ -163,3 +163,199 @@ def test_eas_prefers_higher_q_as_gap_grows():
     # T <= 0 is the argmax
     q = jnp.zeros((n_cand, batch)).at[2].set(0.1)
     assert bool(jnp.all(samplers.energy_based_selection(jax.random.key(4), cands, q, 0.0) == 2))
+
+
+# ---------------------------------------------------------------- DPM-Solver++
+
+
+def _pp(schedule, x_t, solver, nfe, spacing, clip=False):
+    key = ("pp", solver, nfe, spacing, clip, x_t.shape)
+    if key not in _CACHE:
+        fn = jax.jit(
+            lambda x: samplers.dpm_solver_pp_sample(
+                exact_eps_fn(schedule),
+                schedule,
+                x,
+                nfe,
+                solver,
+                clip_denoised=clip,
+                spacing=spacing,
+            )
+        )
+        _CACHE[key] = np.asarray(fn(x_t), np.float64)
+    return _CACHE[key]
+
+
+@pytest.mark.parametrize("solver, order", [("2m", 2), ("3s", 3)])
+def test_dpm_solver_pp_converges_to_the_exact_flow(setup, solver, order):
+    # Steps uniform in lambda: the error falls at the solver's order as NFE doubles
+    # (2M: ~4x per doubling; 3S: >= 8x), and reaches the exact map's mean and covariance.
+    schedule, x_t = setup
+    x_t = x_t[:5000]
+    ref = exact_flow(schedule, x_t, 1e-3)
+    err = {n: np.abs(_pp(schedule, x_t, solver, n, "logsnr") - ref).mean() for n in (15, 30, 60)}
+    assert err[15] > err[30] > err[60], err
+    assert err[30] / err[60] > 2.0**order - 1.0, err
+    assert err[60] < {2: 1e-3, 3: 1e-4}[order], err
+    fine = _pp(schedule, x_t, solver, 60, "logsnr")
+    np.testing.assert_allclose(np.cov(fine.T), np.cov(ref.T), rtol=0.01)
+    # Time-uniform steps (EDP's) converge too, slowly: the last step spans most of lambda's range.
+    tu = {n: np.abs(_pp(schedule, x_t, solver, n, "time_uniform") - ref).mean() for n in (30, 60)}
+    assert tu[60] < 0.5 * tu[30] and tu[60] < 2e-2, tu
+
+
+def test_dpm_solver_pp_thresholds_to_the_box():
+    # A predictor that claims zero noise makes the predicted a_0 = a_t / alpha, far outside the
+    # box: thresholded, every sample stays in [-1, 1]; unthresholded it does not.
+    zero = lambda x, k: jnp.zeros_like(x)  # noqa: E731
+    schedule = sch.make_schedule("linear", 1000)
+    x_t = jax.random.normal(jax.random.key(5), (512, 3))
+    for solver in ("2m", "3s"):
+        out = samplers.dpm_solver_pp_sample(zero, schedule, x_t, 15, solver, clip_denoised=True)
+        assert float(jnp.abs(out).max()) <= 1.0 and bool(jnp.all(jnp.isfinite(out)))
+        free = samplers.dpm_solver_pp_sample(zero, schedule, x_t, 15, solver, clip_denoised=False)
+        assert float(jnp.abs(free).max()) > 10.0
+    # A target with much of its mass past the box edge: samples in the box, none lost to NaN.
+    eps = exact_eps_fn(schedule, mu=np.array([0.9, -0.9]))
+    for method in ("dpm_solver_pp_2m", "dpm_solver_pp_3s"):
+        cfg = samplers.SamplingConfig(method=method)
+        out = samplers.sample(eps, schedule, jax.random.key(6), (4000, 2), cfg)
+        assert float(jnp.abs(out).max()) <= 1.0 and bool(jnp.all(jnp.isfinite(out)))
+        assert float(jnp.mean(out[:, 0] > 0.5)) > 0.7 and float(jnp.mean(out[:, 1] < -0.5)) > 0.7
+
+
+def test_spacings_and_default_plan():
+    schedule = sch.make_schedule("linear", 1000)
+    # The default (EDP's) outer steps: a 15-cell time-uniform grid at the cumulative orders.
+    plan = samplers.dpm_solver_plan(schedule, 15, 3, 1e-3)
+    ts = np.linspace(1.0, 1e-3, 16)[[0, 3, 6, 9, 12, 14, 15]]
+    got = [plan[0][1].k] + [t.k for *_, t in plan]
+    np.testing.assert_allclose(got, sch.model_time(schedule, ts), rtol=0, atol=1e-9)
+    for spacing in samplers.SPACINGS:
+        g = samplers.time_grid(schedule, 10, 1e-3, spacing)
+        assert (
+            g[0] == pytest.approx(1.0) and g[-1] == pytest.approx(1e-3) and np.all(np.diff(g) < 0)
+        )
+    lam = sch.lambda_at(schedule, samplers.time_grid(schedule, 10, 1e-3, "logsnr"))
+    np.testing.assert_allclose(np.diff(lam), np.diff(lam)[0], rtol=1e-6)
+    assert samplers.spacing_name("logSNR") == "logsnr"  # the DPM-Solver code's spelling
+    with pytest.raises(ValueError, match="time_quadratic"):
+        samplers.dpm_solver_plan(schedule, 15, 3, 1e-3, "uniform")
+
+
+def test_new_methods_under_jit_and_vmap():
+    schedule = sch.make_schedule("linear", 1000)
+    eps = exact_eps_fn(schedule)
+    keys = jax.random.split(jax.random.key(7), 3)
+    for method in ("dpm_solver_pp_2m", "dpm_solver_pp_3s"):
+        cfg = samplers.SamplingConfig(method=method, nfe=6, spacing="logsnr")
+        many = jax.jit(jax.vmap(lambda k, cfg=cfg: samplers.sample(eps, schedule, k, (4, 2), cfg)))
+        out = many(keys)
+        one = samplers.sample(eps, schedule, keys[1], (4, 2), cfg)
+        np.testing.assert_allclose(out[1], one, atol=1e-5)
+    with pytest.raises(ValueError, match="dpm_solver_pp_2m"):
+        samplers.sample(eps, schedule, keys[0], (4, 2), samplers.SamplingConfig(method="pp"))
+
+
+def test_agents_sample_with_dpm_solver_pp():
+    """The critic's target a' (EDP-TD3 samples it from the target policy) and EAS candidates."""
+    from mjx_edp.agents import edp, make_agent
+    from mjx_edp.data.dataset import Transitions
+
+    n = 64
+    k1, k2 = jax.random.split(jax.random.key(8))
+    obs = jax.random.normal(k1, (n, 2))
+    batch = Transitions(
+        obs=obs,
+        action=jnp.tanh(jax.random.normal(k2, (n, 1))),
+        reward=jnp.ones(n),
+        next_obs=obs,
+        terminal=jnp.zeros(n),
+        timeout=jnp.zeros(n),
+    )
+    target = samplers.SamplingConfig(method="dpm_solver_pp_2m", nfe=3, spacing="logsnr")
+    agent = make_agent("edp_td3", hidden=(32, 32), sampling=target)
+    state = agent.init(jax.random.key(9), 2, 1)
+    y = jax.jit(edp._sampled_target)(state, batch, batch.reward, jax.random.key(0))
+    assert y.shape == (n,) and bool(jnp.all(jnp.isfinite(y)))
+    eas = samplers.SamplingConfig(method="dpm_solver_pp_3s", nfe=4, num_candidates=4)
+    act = jax.jit(lambda st, o, k: agent.act(st, o, k, eas))(state, obs[:5], jax.random.key(1))
+    assert act.shape == (5, 1) and float(jnp.abs(act).max()) <= 1.0
+
+
+# ---------------------------------------------------------------- the config keys
+
+
+def test_spacing_and_t_end_are_config_keys_of_every_cli():
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from mjx_edp.conf import register_base
+    from mjx_edp.eval import __main__ as eval_cli
+    from mjx_edp.experiments import runner, tables
+    from mjx_edp.train.config import ConfigError, RunConfig
+    from mjx_edp.train.setup import build_agent, eval_sampling
+
+    # Defaults: today's sampler, unchanged.
+    default = RunConfig().resolve()
+    s = eval_sampling(default, build_agent(default))
+    assert (s.method, s.nfe, s.order, s.spacing, s.t_end) == (
+        "dpm_solver",
+        15,
+        3,
+        "time_uniform",
+        1e-3,
+    )
+    assert s == samplers.SamplingConfig(num_candidates=50)
+
+    # Training CLI (Hydra).
+    register_base()
+    keys = ["sampling.spacing=logsnr", "sampling.t_end=0.002", "sampling.method=dpm_solver_pp_3s"]
+    with initialize_config_module("mjx_edp.conf", version_base=None):
+        tree = OmegaConf.to_container(compose("config", keys))
+    cfg = RunConfig.from_dict(tree).resolve()
+    cfg.validate_basic()
+    s = eval_sampling(cfg, build_agent(cfg))
+    assert (s.method, s.spacing, s.t_end) == ("dpm_solver_pp_3s", "logsnr", 0.002)
+
+    # Evaluation CLI.
+    args = eval_cli.parse(["run=r", "sampling.spacing=time_quadratic", "sampling.t_end=0.002"])
+    assert args.sampling == (("spacing", "time_quadratic"), ("t_end", 0.002))
+    RunConfig().with_sampling(**dict(args.sampling)).validate_basic()
+
+    # Experiments runner (--set).
+    settings = runner.Settings(overrides=(("sampling.spacing", runner.as_json("logsnr")),))
+    cfg = runner.train_config(tables.TABLES["locomotion"][0], settings)
+    assert cfg.sampling.spacing == "logsnr"
+
+    # Bad values: one line naming the key and the valid choices.
+    for kw, message in (
+        (
+            {"spacing": "logSNR"},
+            "sampling.spacing='logSNR' is not valid; choose from "
+            "['time_uniform', 'logsnr', 'time_quadratic']",
+        ),
+        ({"method": "dpm_solver_pp"}, "'dpm_solver_pp_2m', 'dpm_solver_pp_3s'"),
+        ({"t_end": 0.0}, "sampling.t_end=0.0: must be in (0, 1)"),
+    ):
+        with pytest.raises(ConfigError) as e:
+            RunConfig().with_sampling(**kw).validate_basic()
+        assert message in str(e.value) and "\n" not in str(e.value)
+    bad = runner.Settings(overrides=(("sampling.spacing", "uniform"),))
+    with pytest.raises(runner.ExperimentError, match="sampling.spacing"):
+        runner.train_config(tables.TABLES["locomotion"][0], bad)
+
+
+def test_a_stored_config_keeps_the_sampler_it_ran_with():
+    """A config.json or summary written before `sampling.spacing` / `t_end` were keys loads with
+    the steps it was sampled with (time-uniform to 1e-3), not with today's defaults; one that
+    names them keeps its own."""
+    from mjx_edp.train.config import RunConfig
+
+    old = RunConfig().to_dict()
+    del old["sampling"]["spacing"], old["sampling"]["t_end"]
+    cfg = RunConfig.from_stored(old)
+    assert (cfg.sampling.spacing, cfg.sampling.t_end) == ("time_uniform", 1e-3)
+    new = RunConfig().with_sampling(spacing="logsnr", t_end=2e-3).to_dict()
+    cfg = RunConfig.from_stored(new)
+    assert (cfg.sampling.spacing, cfg.sampling.t_end) == ("logsnr", 2e-3)

@@ -200,7 +200,7 @@ class Status:
 
 def _summary_diff(summary: dict, cfg: RunConfig) -> list[str]:
     try:
-        old = RunConfig.from_dict(summary["config"])
+        old = RunConfig.from_stored(summary["config"])
     except (KeyError, ConfigError, TypeError) as e:
         return [f"unreadable config ({e})"]
     return _diff(old.identity(), cfg.identity())

@@ -144,7 +144,7 @@ def read_run_config(run_dir: Path) -> RunConfig:
     if not f.is_file():
         raise CheckpointError(f"{run_dir}: not a run directory (no {CONFIG_FILE})")
     try:
-        return RunConfig.from_dict(json.loads(f.read_text())["config"])
+        return RunConfig.from_stored(json.loads(f.read_text())["config"])
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{f}: unreadable run config ({e})") from None
 

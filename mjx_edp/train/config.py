@@ -29,6 +29,9 @@ import jax
 
 from mjx_edp.agents.registry import AGENT_NAMES
 from mjx_edp.data import registry as data_registry
+from mjx_edp.diffusion.samplers import METHODS as SAMPLING_METHODS
+from mjx_edp.diffusion.samplers import SPACINGS as SAMPLING_SPACINGS
+from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.envs.registry import ENV_NAMES
 
 log = logging.getLogger(__name__)
@@ -79,11 +82,20 @@ class EvalSection:
     deferred: bool = False
 
 
+# The ODE solver's defaults are samplers.SamplingConfig's: one edit there switches the evaluation
+# sampler of every CLI, `agent.act`'s and the critic's target sampler (EDPConfig.sampling) together.
+_SOLVER = SamplingConfig()
+
+
 @dataclasses.dataclass(frozen=True)
 class SamplingSection:
-    method: str = "auto"  # "auto" | "dpm_solver" | "ddpm"
-    nfe: int = 15
-    order: int = 3
+    # "auto" (the agent's own: SamplingConfig.method for EDP, DDPM for Diffusion-QL) | "dpm_solver"
+    # | "ddpm" | "dpm_solver_pp_2m" | "dpm_solver_pp_3s" (samplers.METHODS)
+    method: str = "auto"
+    nfe: int = _SOLVER.nfe  # 15
+    order: int = _SOLVER.order  # 3; DPM-Solver's (the DPM-Solver++ names fix theirs)
+    spacing: str = _SOLVER.spacing  # "time_uniform" | "logsnr" | "time_quadratic"
+    t_end: float = _SOLVER.t_end  # 1e-3: where the ODE solvers stop (raised to 1/K for K < 1000)
     num_candidates: int = 50  # EAS N; 1 switches EAS off
     eas_temperature: float = 1.0
     policy_scale: float = 1.0
@@ -134,6 +146,16 @@ class RunConfig:
     def from_dict(cls, tree: dict[str, Any]) -> RunConfig:
         """Build from a plain nested dict (Hydra's composed config), rejecting unknown keys."""
         return _build(cls, tree, "")
+
+    @classmethod
+    def from_stored(cls, tree: dict[str, Any]) -> RunConfig:
+        """`from_dict` of a config a run or a summary recorded. One written before
+        `sampling.spacing` and `sampling.t_end` were keys ran with the sampler of that time,
+        time-uniform steps ending at 1e-3: it keeps it whatever the defaults are now."""
+        sampling = tree.get("sampling")
+        if isinstance(sampling, dict):
+            tree = {**tree, "sampling": {"spacing": "time_uniform", "t_end": 1e-3, **sampling}}
+        return cls.from_dict(tree)
 
     def with_sampling(self, **overrides: Any) -> RunConfig:
         """The same run with `sampling.*` fields replaced (evaluation variants)."""
@@ -192,7 +214,8 @@ class RunConfig:
         _choice("env.name", self.env.name, ENV_NAMES)
         _choice("algo.name", self.algo.name, ("auto",) + AGENT_NAMES)
         _choice("eval.backend", self.eval.backend, ("auto", "mjx", "c"))
-        _choice("sampling.method", self.sampling.method, ("auto", "dpm_solver", "ddpm"))
+        _choice("sampling.method", self.sampling.method, ("auto",) + SAMPLING_METHODS)
+        _choice("sampling.spacing", self.sampling.spacing, SAMPLING_SPACINGS)
         for key, value in (
             ("train.steps", self.train.steps),
             ("train.chunk", self.train.chunk),
@@ -220,6 +243,8 @@ class RunConfig:
             )
         if self.sampling.policy_scale <= 0:
             raise ConfigError(f"sampling.policy_scale={self.sampling.policy_scale}: must be > 0")
+        if not 0.0 < self.sampling.t_end < 1.0:
+            raise ConfigError(f"sampling.t_end={self.sampling.t_end}: must be in (0, 1)")
         if self.algo.hidden is not None and (
             len(self.algo.hidden) == 0 or any(int(h) <= 0 for h in self.algo.hidden)
         ):

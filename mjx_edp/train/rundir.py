@@ -59,7 +59,7 @@ def choose(cfg: RunConfig, agent: dict | None = None) -> tuple[Path, bool]:
         )
     try:
         record = json.loads(f.read_text())
-        old = RunConfig.from_dict(record["config"])
+        old = RunConfig.from_stored(record["config"])
     except (json.JSONDecodeError, KeyError, ValueError, TypeError) as e:
         raise ConfigError(f"{f}: unreadable ({e}); choose another run_dir") from None
     diff = _diff(old.identity(), cfg.identity())

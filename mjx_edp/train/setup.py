@@ -56,6 +56,8 @@ def eval_sampling(cfg: RunConfig, agent: Agent) -> SamplingConfig | None:
         method=method,
         nfe=s.nfe,
         order=s.order,
+        spacing=s.spacing,
+        t_end=s.t_end,
         num_candidates=s.num_candidates,
         eas_temperature=s.eas_temperature,
         policy_scale=s.policy_scale,
