@@ -410,6 +410,44 @@ def scaling_table(r) -> list[str]:
     return out
 
 
+def fidelity_table(r) -> list[str]:
+    """`sampler_fidelity.py`: each sampler at 15 network evaluations against exact samples of
+    Gaussian mixtures (`benchmarks/sampler_fidelity.py` doc), one column pair per target."""
+    targets = list(r["targets"])
+    nfe = 15 if 15 in r["nfe"] else r["nfe"][len(r["nfe"]) // 2]
+    out = [
+        f"{r['samples']:,} samples per sampler and target, at {nfe} network evaluations (the JSON "
+        f"holds {', '.join(str(n) for n in r['nfe'])}); each cell: the share of samples more than "
+        "3 sd from every mode / the sliced Wasserstein-1 distance to exact samples; `exact`: two "
+        "draws of exact samples against each other (the measurement's floor). Time per call "
+        "after compiling, compile apart.",
+        "",
+        "| sampler | spacing | " + " | ".join(targets) + " | ms per call (first target) |",
+        "|---|---|" + "---:|" * len(targets) + "---:|",
+    ]
+    rows: dict[tuple[str, str], dict[str, dict]] = {}
+    for t in targets:
+        for row in r["targets"][t]["rows"]:
+            if row["nfe"] == nfe or (row["sampler"] == "ddpm" and row["nfe"] == 1000):
+                rows.setdefault((row["sampler"], row["spacing"], row["nfe"]), {})[t] = row
+
+    def cell(x):
+        return f"{100 * x['outlier']:.2f}% / {x['sw1']:.4f}" if x else "—"
+
+    for (sampler, spacing, n), by_t in sorted(
+        rows.items(), key=lambda kv: kv[1][targets[0]]["sw1"]
+    ):
+        name = sampler if n == nfe else f"{sampler}, {n} steps"
+        first = by_t.get(targets[0])
+        ms = f"{first['ms']:.1f}" if first else "—"
+        cells = " | ".join(cell(by_t.get(t)) for t in targets)
+        out.append(f"| {name} | {spacing} | {cells} | {ms} |")
+    out.append(
+        "| exact | — | " + " | ".join(cell(r["targets"][t]["exact"]) for t in targets) + " | — |"
+    )
+    return out
+
+
 # (file name pattern, title, table); `{}` is the device class, cpu or gpu.
 TABLES = (
     ("env_throughput_{}.json", "Env throughput", env_table),
@@ -437,6 +475,7 @@ TABLES = (
     ("compile_cache_{}_antmaze.json", "Persistent compilation cache, ant-maze", cache_table),
     ("compile_cache_{}_walker2d.json", "Persistent compilation cache, walker2d", cache_table),
     ("scaling_{}.json", "Scaling over devices", scaling_table),
+    ("sampler_fidelity_{}.json", "Diffusion samplers against exact scores", fidelity_table),
 )
 
 KINDS = (("cpu", "CPU"), ("gpu", "One GPU"))
@@ -470,6 +509,9 @@ What each benchmark measures (a script in `benchmarks/`, `--help` for its option
   structure.
 - `scaling.py`: training iterations/s and evaluation env-steps/s on 1, 2, 4, ... devices of one
   host.
+- `sampler_fidelity.py`: how far each diffusion sampler (DDPM, DPM-Solver orders 1-3 under each
+  step spacing, DPM-Solver++ 2M and 3S) is from exact samples of Gaussian mixtures whose score
+  is known in closed form, at 5 to 50 network evaluations.
 
 How to read the tables: each ratio compares two ways measured side by side in one run of one
 benchmark on one machine (in one process, or in processes the benchmark starts one after the

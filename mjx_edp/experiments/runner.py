@@ -648,14 +648,14 @@ def _evaluate_plan(
     timing = {"compile_s": 0.0, "run_s": 0.0, "env_steps": 0.0, "programs": 0, "load_s": 0.0}
     backend = cfgs[0].eval.backend
 
-    def evaluate(runs, n, xy, what):
+    def evaluate(runs, part, n, xy, what):
         results, t = batch.evaluate_runs(runs, n, None, backend, record_xy=xy)
         for k in ("compile_s", "run_s", "env_steps", "programs"):
-            timing[k] += t[k]
-        policies = sum(len(r.steps) * r.config.num_seeds for r in runs)
+            timing[k] += t.get(k, 0)
+        policies = sum(len(xs) * cfgs[i].num_seeds for i, xs in part)
         log.info(
             "evaluated %d checkpoints x seeds x %d episodes (%s): compile %.1f s, run %.1f s",
-            policies, n, what, t["compile_s"], t["run_s"],
+            policies, n, what, t.get("compile_s", 0.0), t.get("run_s", 0.0),
         )  # fmt: skip
         return results
 
@@ -667,14 +667,14 @@ def _evaluate_plan(
         log.info("loaded %d checkpoints in %.1f s", sum(len(xs) for _, xs in part), load_s)
         # ant-maze torso paths only where a run's last step is evaluated (the report's picture)
         xy = record_xy and any(cfgs[i].train.steps in xs for i, xs in part)
-        _scores_by_step(evals, part, evaluate(runs, n, xy, "their sampler"), n, xy, cfgs)
+        _scores_by_step(evals, part, evaluate(runs, part, n, xy, "their sampler"), n, xy, cfgs)
         if one_sample:
             sampled = [
                 k for k, (i, _) in enumerate(part) if build_agent(cfgs[i]).eval_sampling is not None
             ]
             if sampled:
                 ones = [batch.with_sampling(runs[k], {"num_candidates": 1}) for k in sampled]
-                results = evaluate(ones, n, False, "one sample")
+                results = evaluate(ones, [part[k] for k in sampled], n, False, "one sample")
                 _scores_by_step(single, [part[k] for k in sampled], results, n, False, cfgs)
         del runs
     return evals, single, timing
