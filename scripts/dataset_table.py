@@ -178,7 +178,7 @@ def render() -> str:
         "results cell records the sample it trained on (`report.sample_id`: size, episodes, "
         "behaviour score; ant-maze episodes all last 1000 steps, so there only the score "
         "differs), and docs/RESULTS.md marks cells on another sample than this table's. "
-        "Measured: docs/notes/dataset_samples_by_cpu.md.",
+        "Measured: [findings.md](findings.md), section 8.",
         "",
         "## Behaviour policies",
         "",

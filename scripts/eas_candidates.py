@@ -7,7 +7,7 @@ number of candidates (`sampling.num_candidates`, DPM-Solver as in evaluation), s
 min(Q1, Q2) as EAS does (Alg. 2), and prints one JSON object: the Q of the dataset action, of
 the candidates and of the best candidate; each one's mean distance to the dataset action; and
 the fraction of action entries at the +-1 bound. A best candidate far from the data with a Q lead
-inside the critics' noise is EAS amplifying critic error (docs/notes/edp_td3_early_training.md).
+inside the critics' noise is EAS amplifying critic error (docs/findings.md, section 2).
 """
 
 from __future__ import annotations

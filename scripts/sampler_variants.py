@@ -18,7 +18,7 @@ and `one_episode` scores near `zero`, above `one` (DPM-Solver maps a_K to the ac
 in the state, so one a_K keeps nearby states on one branch of the policy). If instead the samples
 away from the centre are worse actions, `one_episode` scores at or below `one`: a frozen a_K off
 the centre biases every step of its episode the same way, where fresh draws average out, and
-`zero` beats both (hopper-medium-expert EDP-IQL, docs/results_runs.md).
+`zero` beats both (hopper-medium-expert EDP-IQL, docs/findings.md, section 3).
 """
 
 from __future__ import annotations
