@@ -374,7 +374,7 @@ def test_missing_and_corrupt_checkpoints_fail_cleanly(runs, tmp_path, capsys):
         assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.slow  # 22 s: a report figure; ant-maze trajectories are recorded in test_experiments.py
+@pytest.mark.slow  # 22 s: a report figure (the trajectory record: test_deferred_evaluation_merges_flip_rates)
 def test_ant_maze_trajectory_plot(tmp_path):
     data = write_tiny_dataset(tmp_path / "ant.hdf5", env_name="ant_maze", episodes=4, horizon=10)
     cfg = tiny_config(

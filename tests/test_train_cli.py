@@ -123,7 +123,7 @@ def test_cli_sigkill_then_same_command_resumes_to_equal_metrics(dataset, tmp_pat
     )
 
 
-@pytest.mark.slow  # 18 s; the loop's NaN stop is in the default run (test_train.py::test_nan_loss_stops_and_keeps_last_good_checkpoint)
+@pytest.mark.slow  # 18 s; the loop's NaN stop: test_train.py::test_nan_loss_stops_and_keeps_last_good_checkpoint
 def test_cli_nan_loss_exit_status_and_message(tmp_path):
     data = write_tiny_dataset(tmp_path / "huge.hdf5", episodes=4, horizon=20, reward_scale=1e37)
     # raw rewards: the IQL preset's return-range normalization would scale the overflow away
