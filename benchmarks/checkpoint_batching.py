@@ -17,13 +17,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shlex
 import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from mjx_edp.train import runinfo
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
@@ -47,13 +48,6 @@ def parse_args(argv=None):
     p.add_argument("--nfe", type=int, default=15)
     p.add_argument("--out", default=None, help="write the results as JSON here")
     return p.parse_args(argv)
-
-
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
 
 
 def main(argv=None) -> dict:
@@ -107,7 +101,7 @@ def main(argv=None) -> dict:
     steps_batched = float(np.sum(out["lengths"]))
     same = bool(np.allclose(steps_loop, steps_batched))
     result = {
-        **provenance(argv),
+        **runinfo.provenance(__file__, argv),
         "benchmark": "checkpoint_batching",
         "device": device,
         "jax": jax.__version__,

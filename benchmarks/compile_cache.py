@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shlex
 import subprocess
 import sys
 import tempfile
@@ -107,13 +106,6 @@ def run_way(way: str, argv: list[str], cache: str | None) -> dict:
         return json.loads(Path(f.name).read_text())
 
 
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
-
-
 def main(argv=None) -> dict:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
@@ -147,8 +139,10 @@ def main(argv=None) -> dict:
         return sum(p["compile_s"] for p in ways[way]["programs"][1:])
 
     ratio = later("no_cache") / max(later("cache"), 1e-9)
+    from mjx_edp.train import runinfo  # imports jax: after the flags are set
+
     result = {
-        **provenance(argv),
+        **runinfo.provenance(__file__, argv),
         "benchmark": "compile_cache",
         "device": ways["no_cache"]["device"],
         "jax": ways["no_cache"]["jax"],

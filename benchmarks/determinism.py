@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shlex
 import subprocess
 import sys
 import time
@@ -114,16 +113,6 @@ def run_mode(args, deterministic: bool) -> dict:
     return json.loads(lines[-1][len("RESULT ") :])
 
 
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON (with
-    XLA_FLAGS, which change the programs: command buffers, deterministic ops)."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    if os.environ.get("XLA_FLAGS"):
-        cmd = f"XLA_FLAGS={shlex.quote(os.environ['XLA_FLAGS'])} {cmd}"
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
-
-
 def main(argv=None) -> dict:
     args = parse_args(argv)
     unknown = set(args.envs.split(",")) - set(ENVS)
@@ -134,8 +123,10 @@ def main(argv=None) -> dict:
         return {}
     default, det = run_mode(args, False), run_mode(args, True)
     print(f"device: {default['device']}; {args.envs_per_call} episodes per call")
+    from mjx_edp.train import runinfo  # imports jax: after the flags are set
+
     result = {
-        **provenance(argv),
+        **runinfo.provenance(__file__, argv),
         "device": default["device"],
         "flag": DETERMINISTIC_FLAG,
         "envs": {},

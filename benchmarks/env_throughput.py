@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shlex
 import sys
 import time
 
@@ -54,13 +53,6 @@ def parse_args(argv=None):
     p.add_argument("--host-devices", type=int, default=0, help="XLA CPU devices (0: leave as is)")
     p.add_argument("--out", default=None, help="write results as JSON here")
     return p.parse_args(argv)
-
-
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
 
 
 def main(argv=None):
@@ -138,8 +130,10 @@ def main(argv=None):
         multi = nbatch * nstep / env.n_frames / (time.perf_counter() - t0)
         return single, multi, nthread
 
+    from mjx_edp.train import runinfo  # imports jax: after the flags are set
+
     results = {
-        **provenance(argv),
+        **runinfo.provenance(__file__, argv),
         "device": device_name,
         "cpu_cores": os.cpu_count(),
         "jax": jax.__version__,

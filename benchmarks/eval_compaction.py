@@ -26,13 +26,14 @@ import argparse
 import dataclasses
 import json
 import os
-import shlex
 import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from mjx_edp.train import runinfo
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
@@ -116,19 +117,12 @@ def on_run(args, device: str) -> dict:
     )
 
 
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
-
-
 def main(argv=None):
     args = parse_args(argv)
     on_cpu = jax.default_backend() == "cpu"
     device = f"{jax.devices()[0].device_kind} ({jax.default_backend()}, {os.cpu_count()} cores)"
     result = on_run(args, device) if args.run else synthetic(args, device, on_cpu)
-    result = {**provenance(argv), **result}
+    result = {**runinfo.provenance(__file__, argv), **result}
     if args.out:
         with open(args.out, "w") as f:
             json.dump(result, f, indent=2)

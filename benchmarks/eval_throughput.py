@@ -18,12 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shlex
 import sys
 import time
 
 import jax
 import numpy as np
+
+from mjx_edp.train import runinfo
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
@@ -70,13 +71,6 @@ def _timed(fn) -> float:
     t = time.perf_counter()
     fn()
     return time.perf_counter() - t
-
-
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
 
 
 def main(argv=None):
@@ -179,7 +173,7 @@ def main(argv=None):
             f"policy can beat the sequential loop by more than {bound:.2f}x on this machine"
         )
     result = dict(
-        **provenance(argv),
+        **runinfo.provenance(__file__, argv),
         device=device,
         env=env_name,
         backend=backend,

@@ -15,9 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shlex
-import sys
 import time
 
 
@@ -82,13 +79,6 @@ def _timed_case(case: str, env_name: str, args) -> dict:
         return run_case(case, env_name, args)
 
 
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
-
-
 def main(argv=None) -> int:
     import jax
 
@@ -110,8 +100,10 @@ def main(argv=None) -> int:
     p.add_argument("--baseline-transitions", type=int, default=200_000)
     p.add_argument("--out", default=None, help="write the results as JSON here (after each case)")
     args = p.parse_args(argv)
+    from mjx_edp.train import runinfo  # imports jax: after the flags are set
+
     summary = {
-        **provenance(argv),
+        **runinfo.provenance(__file__, argv),
         "device": device_name(),
         "cpu_count": __import__("os").cpu_count(),
         "jax": jax.__version__,

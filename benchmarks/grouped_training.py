@@ -25,12 +25,13 @@ import dataclasses
 import json
 import os
 import platform
-import shlex
 import sys
 import time
 
 import jax
 import numpy as np
+
+from mjx_edp.train import runinfo
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
@@ -127,13 +128,6 @@ def two_algorithms(cfg: RunConfig, agent, datasets: list[Transitions], args) -> 
     }
 
 
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
-
-
 def main(argv=None) -> int:
     args = parse_args(argv)
     if not 1 <= args.datasets <= len(SIZES):
@@ -164,7 +158,7 @@ def main(argv=None) -> int:
         f"{args.datasets} solo runs one after another take {ratio:.2f}x the grouped wall time"
     )
     result = {
-        **provenance(argv),
+        **runinfo.provenance(__file__, argv),
         "benchmark": "grouped_training",
         "agent": args.agent,
         "device": device,

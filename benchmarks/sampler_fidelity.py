@@ -38,7 +38,6 @@ import argparse
 import dataclasses
 import json
 import os
-import shlex
 import sys
 import time
 
@@ -46,6 +45,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy import special, stats
+
+from mjx_edp.train import runinfo
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
@@ -285,13 +286,6 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
-
-
 def _fmt_row(r: dict) -> str:
     ms = "-" if r["ms"] is None else f"{r['ms']:8.2f}"
     compile_s = "shared" if r["compile_s"] is None else f"{r['compile_s']:6.2f}"
@@ -392,7 +386,7 @@ def main(argv=None) -> dict:
             best=summary,
         )
     result = dict(
-        **provenance(argv),
+        **runinfo.provenance(__file__, argv),
         device=device,
         jax=jax.__version__,
         samples=args.samples,

@@ -22,7 +22,6 @@ import argparse
 import json
 import os
 import platform
-import shlex
 import sys
 import time
 
@@ -48,13 +47,6 @@ def parse_args(argv=None):
     p.add_argument("--skip-train", action="store_true")
     p.add_argument("--out", default=None, help="write the results as JSON here")
     return p.parse_args(argv)
-
-
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
 
 
 def main(argv=None):
@@ -88,8 +80,10 @@ def main(argv=None):
     horizon = args.horizon or (5 if on_cpu else 100)
     backend = args.backend if args.backend != "auto" else ("c" if on_cpu else "mjx")
     block = 25 if on_cpu else None  # the evaluator's CPU policy blocks (eval.policy_block)
+    from mjx_edp.train import runinfo  # imports jax: after the flags are set
+
     report = {
-        **provenance(argv),
+        **runinfo.provenance(__file__, argv),
         "device_kind": devs[0].device_kind,
         "platform": devs[0].platform,
         "devices": [str(d) for d in devs],

@@ -17,13 +17,14 @@ import argparse
 import json
 import os
 import platform
-import shlex
 import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from mjx_edp.train import runinfo
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
@@ -180,16 +181,6 @@ def versions() -> dict:
     }
 
 
-def provenance(argv=None) -> dict:
-    """When and by which command this result was measured: the first keys of its JSON (with
-    XLA_FLAGS, which change the programs: command buffers, deterministic ops)."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(__file__)}", *args])
-    if os.environ.get("XLA_FLAGS"):
-        cmd = f"XLA_FLAGS={shlex.quote(os.environ['XLA_FLAGS'])} {cmd}"
-    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--batch", type=int, default=256)
@@ -211,7 +202,7 @@ def main(argv=None):
     chunk = args.chunk or (20 if on_cpu else 1000)
     data = fake_dataset()
     report = {
-        **provenance(argv),
+        **runinfo.provenance(__file__, argv),
         "device_kind": dev.device_kind,
         "platform": dev.platform,
         "num_devices": jax.device_count(),

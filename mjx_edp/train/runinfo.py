@@ -4,9 +4,12 @@ device, and compile time apart from run time; plus the learning-curve plot."""
 from __future__ import annotations
 
 import importlib.metadata
+import os
 import platform
+import shlex
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import jax
@@ -41,6 +44,17 @@ def git_revision() -> dict:
     except (OSError, subprocess.SubprocessError):
         return {"revision": None, "dirty": None}
     return {"revision": rev or None, "dirty": bool(dirty)}
+
+
+def provenance(script: str, argv: list[str] | None = None) -> dict:
+    """When and by which command a benchmark's result was measured, the first keys of its JSON:
+    `python benchmarks/<script> ARGS`, with XLA_FLAGS where set (they change the programs:
+    command buffers, deterministic ops)."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(script)}", *args])
+    if os.environ.get("XLA_FLAGS"):
+        cmd = f"XLA_FLAGS={shlex.quote(os.environ['XLA_FLAGS'])} {cmd}"
+    return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
 
 
 def versions() -> dict:
