@@ -11,21 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_experiments import settings
 from test_train_support import write_tiny_dataset
 
 from mjx_edp.eval import metrics as em
 from mjx_edp.experiments import detach, runner, tables
 from mjx_edp.experiments import summary as sm
 from mjx_edp.experiments.__main__ import main
-
-TINY = (
-    ("train.chunk", 10),
-    ("algo.hidden", [32, 32]),
-    ("algo.batch_size", 32),
-    ("env.episode_length", 20),
-    ("sampling.num_candidates", 4),
-    ("sampling.nfe", 3),
-)
 
 
 @pytest.fixture(scope="module")
@@ -39,15 +31,11 @@ def long_run(tmp_path_factory):
         mp.setenv("MJX_EDP_DATA_DIR", str(root / "data"))
         mp.setenv("D4RL_DATASET_DIR", str(root / "no-d4rl"))
         mp.setenv("MINARI_DATASETS_PATH", str(root / "no-minari"))
-        s = runner.Settings(
+        s = settings(
+            root,
             steps=120,
-            seeds=2,
             episodes=2,
             eval_every=10,
-            root=str(root / "runs"),
-            metrics=str(root / "metrics"),
-            overrides=TINY,
-            progress=False,
             group_datasets=True,
             deferred_eval=True,
             final_episodes=5,

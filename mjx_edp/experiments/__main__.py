@@ -227,25 +227,24 @@ def cmd_report(args) -> int:
             print(f"  {run_dir}: no table cell summary of this run; no trajectory record kept")
         else:
             print(f"wrote {kept} (the record the report draws from)")
-    made = {}
-    for family in ("locomotion", "antmaze"):
-        path = figures.learning_curves(
-            sums.get(family, {}), family, fig_dir / f"learning_curves_{family}.png"
-        )
-        if path is not None:
-            made[family] = os.path.relpath(path, out.parent)
+
+    def curves(summaries, suffix: str) -> dict[str, str]:
+        """{family: the learning-curve figure's path relative to the report} where drawn."""
+        made = {}
+        for family in ("locomotion", "antmaze"):
+            path = figures.learning_curves(
+                summaries.get(family, {}), family, fig_dir / f"learning_curves_{family}{suffix}.png"
+            )
+            if path is not None:
+                made[family] = os.path.relpath(path, out.parent)
+        return made
+
+    made = curves(sums, "")
     trajs = [os.path.relpath(p, out.parent) for p in sorted(fig_dir.glob("trajectories_*.png"))]
     behaviour = report.behaviour_scores(sums, args.datasets_md)
     documented = report.documented_datasets(args.datasets_md)
     long = report.load_summaries(args.long_metrics)
-    long_made = {}
-    for family in ("locomotion", "antmaze"):
-        path = figures.learning_curves(
-            long.get(family, {}), family, fig_dir / f"learning_curves_{family}_long.png"
-        )
-        if path is not None:
-            long_made[family] = os.path.relpath(path, out.parent)
-    text = report.render(sums, behaviour, made, trajs, documented, long, long_made)
+    text = report.render(sums, behaviour, made, trajs, documented, long, curves(long, "_long"))
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(f"wrote {out}")
