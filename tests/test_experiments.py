@@ -410,10 +410,15 @@ def table6_run(workspace, iql_run):
 def test_deferred_evaluation_scores_as_the_loop_does(iql_run, tmp_path):
     """`--deferred-eval`: the loop only checkpoints, then the runner evaluates every evaluation
     step's checkpoint in one batched program with the loop's keys: the same history as the
-    loop's evaluations (the killed-and-resumed EDP-IQL run), its time counted in the cost."""
+    loop's evaluations (the killed-and-resumed EDP-IQL run), its time counted in the cost. The
+    program was compiled while the run trained (`--compile-ahead`)."""
     s, cell, *_ = iql_run
     d = dataclasses.replace(
-        s, root=str(tmp_path / "runs"), metrics=str(tmp_path / "metrics"), deferred_eval=True
+        s,
+        root=str(tmp_path / "runs"),
+        metrics=str(tmp_path / "metrics"),
+        deferred_eval=True,
+        compile_ahead=True,
     )
     assert runner.eval_steps(runner.train_config(cell, d)) == [20, 40]
     out = runner.run((cell,), d, echo=lambda _: None)
@@ -424,6 +429,8 @@ def test_deferred_evaluation_scores_as_the_loop_does(iql_run, tmp_path):
     np.testing.assert_allclose(got["eval_per_seed"], trained["eval_per_seed"], atol=1e-3)
     assert got["config"]["eval"]["deferred"] is True
     assert got["cost"]["deferred_eval"]["steps"] == [20, 40]
+    # compiled while the run trained (from its first checkpoint's shapes), and the same scores
+    assert got["cost"]["deferred_eval"]["precompiled"] == 1
     assert got["cost"]["eval_s"] == pytest.approx(got["cost"]["deferred_eval"]["run_s"], abs=1e-3)
     steps, history, _, _ = sm.recorded_evals(Path(d.root) / cell.key)
     assert steps == [] and history == []  # the loop evaluated nothing

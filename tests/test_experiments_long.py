@@ -24,7 +24,7 @@ from mjx_edp.experiments.__main__ import main
 def long_run(tmp_path_factory):
     """EDP-TD3 and diffusion BC on tiny hopper-medium data, 120 steps evaluated every 10 (12
     evaluations: two more than RAT's window), 2 episodes each but 5 for the last 10, and once
-    more with one sample: one grouped program, deferred evaluation."""
+    more with one sample: one grouped program, deferred evaluation compiled while training."""
     root = tmp_path_factory.mktemp("long")
     write_tiny_dataset(root / "data" / "hopper-medium.hdf5", episodes=8, horizon=40)
     with pytest.MonkeyPatch.context() as mp:
@@ -40,6 +40,7 @@ def long_run(tmp_path_factory):
             deferred_eval=True,
             final_episodes=5,
             one_sample=True,
+            compile_ahead=True,
         )
         cells = tables.select("locomotion", ["hopper-medium", "edp_td3", "diffusion_bc"])
         out = runner.run(cells, s, echo=lambda _: None)
@@ -68,6 +69,8 @@ def test_long_protocol_summaries(long_run):
         assert summ["episodes"] == 2 and summ["final_episodes"] == 5
         # two episode counts x (EAS, one sample): four evaluation programs for both cells
         assert summ["cost"]["deferred_eval"]["programs"] == 4
+        # all four compiled while the runs trained (`--compile-ahead`)
+        assert summ["cost"]["deferred_eval"]["precompiled"] == 4
         one = summ["one_sample"]
         assert one["sampling_overrides"] == {"num_candidates": 1}
         assert one["eval_steps"] == summ["eval_steps"]

@@ -117,37 +117,15 @@ def with_runtime_sampling(act: Callable) -> Callable:
     return act_knobs
 
 
-def evaluate_runs(
-    runs: list[RunCheckpoints],
-    episodes: int,
-    seed: int | None = None,
-    backend: str | None = None,
-    record_xy: bool = False,
-    devices: int | None = None,
-) -> tuple[list[dict], dict]:
-    """Per run: {"steps", "scores" (ckpts, seeds, episodes), "success", "xy" ...}; plus timing."""
+def _group_programs(runs: list[RunCheckpoints], seed: int | None):
+    """Per group of runs that share one program (`program_key`): (indices in runs, cfg, agent,
+    sampling, stacked states, keys, policies per run, the traced-knobs act or None)."""
     groups: dict[str, list[int]] = {}
     for i, r in enumerate(runs):
         groups.setdefault(program_key(r.config), []).append(i)
-    results: list[dict] = [{} for _ in runs]
-    timing = {
-        "compile_s": 0.0,
-        "run_s": 0.0,
-        "env_steps": 0.0,
-        "programs": len(groups),
-        "meshes": [],
-    }
     for idx in groups.values():
-        if jax.config.jax_compilation_cache_dir:
-            # JAX's in-process tracing caches can make later lowerings of one structure differ
-            # (in helper functions' names: ant-maze's did, hopper's not), so the persistent
-            # cache would miss them; cleared, every program lowers as in a fresh process and
-            # hits (tests/test_experiments.py::test_antmaze_cell_and_trajectory_plot;
-            # benchmarks/compile_cache.py measures both).
-            jax.clear_caches()
         cfg = runs[idx[0]].config
         agent = build_agent(cfg)
-        env = build_env(cfg, backend=backend)
         sampling = eval_sampling(cfg, agent)
         # (ckpts, seeds, ...) of every run of the group, flattened to one policy axis
         flat = [jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), runs[i].states) for i in idx]
@@ -164,10 +142,82 @@ def evaluate_runs(
             act = with_runtime_sampling(agent.act)
             per_policy = np.repeat(np.asarray(knobs, np.float32), sizes, axis=0)
             states = (states, jnp.asarray(per_policy))
+        yield idx, cfg, act, sampling, states, keys, sizes, sorted(set(knobs))
+
+
+# Evaluation programs compiled before their checkpoints exist (`precompile`), by `_program_id`.
+_AHEAD: dict[str, Callable] = {}
+
+
+def _program_id(cfg, knobs, episodes, record_xy, backend, devices, states, keys) -> str:
+    """Everything one evaluation program is made from: the group's `program_key`, the knobs it
+    compiles in, the evaluator's settings, and the arguments' structure, shapes and dtypes."""
+    avals = jax.tree.map(lambda x: (tuple(x.shape), str(x.dtype)), (states, keys))
+    parts = [program_key(cfg), knobs, episodes, record_xy, backend, devices]
+    parts += [cfg.eval.policy_block, cfg.eval.compact, str(jax.tree.structure(avals))]
+    return json.dumps(parts, sort_keys=True, default=str) + str(jax.tree.leaves(avals))
+
+
+def precompile(
+    runs: list[RunCheckpoints],
+    episodes: int,
+    seed: int | None = None,
+    backend: str | None = None,
+    record_xy: bool = False,
+    devices: int | None = None,
+) -> float:
+    """Compile the programs that `evaluate_runs` with these arguments will run, and keep them for
+    it: any checkpoints of the same shapes (a run's first checkpoint repeated, while the run
+    trains) stand in for the real ones. Seconds spent."""
+    t = time.perf_counter()
+    for _, cfg, act, sampling, states, keys, _, knobs in _group_programs(runs, seed):
+        pid = _program_id(cfg, knobs, episodes, record_xy, backend, devices, states, keys)
+        if pid not in _AHEAD:
+            env = build_env(cfg, backend=backend)
+            _AHEAD[pid] = _compile(
+                env, act, sampling, episodes, states, keys, cfg, record_xy, devices
+            )[0]
+    return time.perf_counter() - t
+
+
+def clear_precompiled() -> None:
+    _AHEAD.clear()
+
+
+def evaluate_runs(
+    runs: list[RunCheckpoints],
+    episodes: int,
+    seed: int | None = None,
+    backend: str | None = None,
+    record_xy: bool = False,
+    devices: int | None = None,
+) -> tuple[list[dict], dict]:
+    """Per run: {"steps", "scores" (ckpts, seeds, episodes), "success", "xy" ...}; plus timing
+    (`precompiled`: the programs `precompile` had compiled)."""
+    results: list[dict] = [{} for _ in runs]
+    timing = {
+        "compile_s": 0.0,
+        "run_s": 0.0,
+        "env_steps": 0.0,
+        "programs": 0,
+        "precompiled": 0,
+        "meshes": [],
+    }
+    for idx, cfg, act, sampling, states, keys, sizes, knobs in _group_programs(runs, seed):
+        if jax.config.jax_compilation_cache_dir:
+            # JAX's in-process tracing caches can make later lowerings of one structure differ
+            # (in helper functions' names: ant-maze's did, hopper's not), so the persistent
+            # cache would miss them; cleared, every program lowers as in a fresh process and
+            # hits (tests/test_experiments.py::test_antmaze_cell_and_trajectory_plot;
+            # benchmarks/compile_cache.py measures both).
+            jax.clear_caches()
+        env = build_env(cfg, backend=backend)
+        pid = _program_id(cfg, knobs, episodes, record_xy, backend, devices, states, keys)
         out, t = run_program(
-            env, act, sampling, episodes, states, keys, cfg, record_xy=record_xy, devices=devices
-        )
-        for k in ("compile_s", "run_s", "env_steps"):
+            env, act, sampling, episodes, states, keys, cfg, record_xy=record_xy, devices=devices,
+            compiled=_AHEAD.pop(pid, None),
+        )  # fmt: skip
+        for k in ("compile_s", "run_s", "env_steps", "programs", "precompiled"):
             timing[k] += t[k]
         timing["meshes"] += t["meshes"]
         start = 0
@@ -183,20 +233,8 @@ def evaluate_runs(
     return results, timing
 
 
-def run_program(
-    env,
-    act: Callable,
-    sampling,
-    episodes: int,
-    states,
-    keys: jax.Array,
-    cfg: RunConfig,
-    record_xy: bool = False,
-    devices: int | None = None,
-) -> tuple[dict, dict]:
-    """One evaluation program over a leading policy axis of (`states`, `keys`), `episodes` each,
-    with `cfg.eval`'s policy blocks and compaction, split over the devices: (per-episode
-    outputs as host arrays, timing with compile and run apart)."""
+def _compile(env, act, sampling, episodes, states, keys, cfg, record_xy, devices):
+    """(the compiled program, its mesh, the arguments placed on it)."""
     mesh = parallel.make_mesh(int(keys.shape[0]), episodes, devices=devices)
     evaluate = make_evaluator(
         env,
@@ -209,8 +247,34 @@ def run_program(
         compact=cfg.eval.compact,
     )
     states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
+    return over_policies(evaluate, mesh).lower(states, keys).compile(), mesh, (states, keys)
+
+
+def run_program(
+    env,
+    act: Callable,
+    sampling,
+    episodes: int,
+    states,
+    keys: jax.Array,
+    cfg: RunConfig,
+    record_xy: bool = False,
+    devices: int | None = None,
+    compiled: Callable | None = None,
+) -> tuple[dict, dict]:
+    """One evaluation program over a leading policy axis of (`states`, `keys`), `episodes` each,
+    with `cfg.eval`'s policy blocks and compaction, split over the devices: (per-episode
+    outputs as host arrays, timing with compile and run apart). `compiled`: that program
+    compiled ahead (`precompile`), so only the run is timed."""
     t = time.perf_counter()
-    fn = over_policies(evaluate, mesh).lower(states, keys).compile()
+    if compiled is None:
+        fn, mesh, (states, keys) = _compile(
+            env, act, sampling, episodes, states, keys, cfg, record_xy, devices
+        )
+    else:
+        fn = compiled
+        mesh = parallel.make_mesh(int(keys.shape[0]), episodes, devices=devices)
+        states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
     compile_s = time.perf_counter() - t
     t = time.perf_counter()
     out = jax.device_get(fn(states, keys))
@@ -219,6 +283,7 @@ def run_program(
         "run_s": time.perf_counter() - t,
         "env_steps": float(np.sum(out["lengths"])),
         "programs": 1,
+        "precompiled": int(compiled is not None),
         "meshes": [dict(mesh.shape)],
     }
     return out, timing

@@ -31,7 +31,8 @@ default where JAX runs on an accelerator, off on CPU.
 program; `--eval-reserve` keeps that many seconds of the time budget for it. The long-run
 protocol: `--episodes 10 --final-episodes 100` evaluates every checkpoint with 10 episodes but
 the last 10 (the ones RAT averages) with 100, and `--one-sample` evaluates each diffusion
-checkpoint once more with one sample (num_candidates=1, no EAS).
+checkpoint once more with one sample (num_candidates=1, no EAS). `--compile-ahead` (on by
+default where JAX has an accelerator) compiles those evaluation programs while the runs train.
 
 `--detach` starts the run in its own process session and returns at once; `collect` then says
 which detached runs are still going, shows the end of their logs and, with `--out`, packs the
@@ -126,6 +127,12 @@ def _parser() -> argparse.ArgumentParser:
         help="with --deferred-eval: also evaluate diffusion checkpoints with num_candidates=1",
     )
     r.add_argument(
+        "--compile-ahead",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="with --deferred-eval: compile the evaluation while training (default: on GPU)",
+    )
+    r.add_argument(
         "--detach",
         action="store_true",
         help="run in the background (own process session, output to <root>/jobs/); see collect",
@@ -180,6 +187,7 @@ def _settings(args):
         one_sample=args.one_sample,
         group_datasets=args.group_datasets,
         deferred_eval=args.deferred_eval,
+        compile_ahead=args.compile_ahead,
     )
 
 

@@ -50,6 +50,7 @@ import dataclasses
 import functools
 import json
 import logging
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -129,6 +130,9 @@ class Settings:
     # EAS): the same protocol and keys, one more batched program, so the summary separates the
     # policy from the action selection.
     one_sample: bool = False
+    # Compile the deferred evaluation's programs while the training runs (`_CompileAhead`);
+    # None: where JAX has an accelerator (on a CPU the compiles would take the training's cores).
+    compile_ahead: bool | None = None
 
     def __post_init__(self):
         if not self.deferred_eval and (self.final_episodes is not None or self.one_sample):
@@ -575,7 +579,18 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
         reserve = s.eval_reserve if s.deferred_eval else 0.0
         train_deadline = None if deadline is None else deadline - reserve
         hook = _budget_hook(group[0], train_deadline, on_chunk, s.stop_early)
-        train_cells(group, on_chunk=hook)
+        ahead = None
+        if s.deferred_eval and compile_ahead(s):
+            ahead = _CompileAhead(cfgs, s.final_episodes, s.one_sample)
+            ahead.start()
+        try:
+            train_cells(group, on_chunk=hook)
+        except BaseException:
+            if ahead is not None:
+                ahead.finish(wait=False)
+            raise
+        if ahead is not None:
+            ahead.finish(wait=True)
     deferred = _deferred_evaluation(cfgs, s.final_episodes, s.one_sample)
     trajectories = {i: d["trajectory"] for i, d in deferred.items() if "trajectory" in d}
     trajectories |= _last_trajectories(cfgs, skip=set(trajectories))
@@ -627,6 +642,33 @@ def _scores_by_step(out: dict, part, results, n: int, record_xy: bool, cfgs) -> 
             out[i][cfgs[i].train.steps]["res"] = res
 
 
+def _programs_of_plan(
+    cfgs: list[RunConfig],
+    todo: list[tuple[int, list[int]]],
+    final_episodes: int | None,
+    record_xy: bool,
+) -> list[tuple[int, list[tuple[int, list[int]]], bool, list[int]]]:
+    """The deferred evaluation's programs, in order: (episodes, [(index in cfgs, steps)], whether
+    it records the ant-maze torso paths, the positions in that list of the runs that sample
+    actions, for the one-sample pass)."""
+    by_episodes: dict[int, list[tuple[int, list[int]]]] = {}
+    for i, missing in todo:
+        for n, xs in episode_plan(cfgs[i], missing, final_episodes):
+            by_episodes.setdefault(n, []).append((i, xs))
+    out = []
+    for n, part in sorted(by_episodes.items()):
+        # ant-maze torso paths only where a run's last step is evaluated (the report's picture)
+        xy = record_xy and any(cfgs[i].train.steps in xs for i, xs in part)
+        sampled = [
+            k for k, (i, _) in enumerate(part) if build_agent(cfgs[i]).eval_sampling is not None
+        ]
+        out.append((n, part, xy, sampled))
+    return out
+
+
+ONE_SAMPLE = {"num_candidates": 1}
+
+
 def _evaluate_plan(
     cfgs: list[RunConfig],
     todo: list[tuple[int, list[int]]],
@@ -639,45 +681,119 @@ def _evaluate_plan(
     `one_sample`, the same loaded checkpoints of the runs that sample actions once more with
     num_candidates=1. ({index: {step: {"per_seed", "flipped", "episodes", "res"}}} for the
     runs' own sampler and for one sample, the timing summed over the programs)."""
-    by_episodes: dict[int, list[tuple[int, list[int]]]] = {}
-    for i, missing in todo:
-        for n, xs in episode_plan(cfgs[i], missing, final_episodes):
-            by_episodes.setdefault(n, []).append((i, xs))
     evals: dict[int, dict[int, dict]] = {i: {} for i, _ in todo}
     single: dict[int, dict[int, dict]] = {}
-    timing = {"compile_s": 0.0, "run_s": 0.0, "env_steps": 0.0, "programs": 0, "load_s": 0.0}
+    timing = {
+        "compile_s": 0.0, "run_s": 0.0, "env_steps": 0.0, "programs": 0, "precompiled": 0,
+        "load_s": 0.0,
+    }  # fmt: skip
     backend = cfgs[0].eval.backend
 
     def evaluate(runs, part, n, xy, what):
         results, t = batch.evaluate_runs(runs, n, None, backend, record_xy=xy)
-        for k in ("compile_s", "run_s", "env_steps", "programs"):
+        for k in ("compile_s", "run_s", "env_steps", "programs", "precompiled"):
             timing[k] += t.get(k, 0)
         policies = sum(len(xs) * cfgs[i].num_seeds for i, xs in part)
         log.info(
-            "evaluated %d checkpoints x seeds x %d episodes (%s): compile %.1f s, run %.1f s",
-            policies, n, what, t.get("compile_s", 0.0), t.get("run_s", 0.0),
+            "evaluated %d checkpoints x seeds x %d episodes (%s): compile %.1f s%s, run %.1f s",
+            policies, n, what, t.get("compile_s", 0.0),
+            " (compiled ahead)" if t.get("precompiled") else "", t.get("run_s", 0.0),
         )  # fmt: skip
         return results
 
-    for n, part in sorted(by_episodes.items()):
+    for n, part, xy, sampled in _programs_of_plan(cfgs, todo, final_episodes, record_xy):
         t = time.perf_counter()
         runs = [batch.load_run(cfgs[i].run_dir, xs) for i, xs in part]
         load_s = time.perf_counter() - t
         timing["load_s"] += load_s
         log.info("loaded %d checkpoints in %.1f s", sum(len(xs) for _, xs in part), load_s)
-        # ant-maze torso paths only where a run's last step is evaluated (the report's picture)
-        xy = record_xy and any(cfgs[i].train.steps in xs for i, xs in part)
         _scores_by_step(evals, part, evaluate(runs, part, n, xy, "their sampler"), n, xy, cfgs)
-        if one_sample:
-            sampled = [
-                k for k, (i, _) in enumerate(part) if build_agent(cfgs[i]).eval_sampling is not None
-            ]
-            if sampled:
-                ones = [batch.with_sampling(runs[k], {"num_candidates": 1}) for k in sampled]
-                results = evaluate(ones, [part[k] for k in sampled], n, False, "one sample")
-                _scores_by_step(single, [part[k] for k in sampled], results, n, False, cfgs)
+        if one_sample and sampled:
+            ones = [batch.with_sampling(runs[k], ONE_SAMPLE) for k in sampled]
+            results = evaluate(ones, [part[k] for k in sampled], n, False, "one sample")
+            _scores_by_step(single, [part[k] for k in sampled], results, n, False, cfgs)
         del runs
     return evals, single, timing
+
+
+def _deferred_todo(cfgs: list[RunConfig]) -> tuple[list[tuple[int, list[int]]], dict]:
+    """([(index in cfgs, the evaluation steps its history lacks)], {index: recorded evals})."""
+    todo, recorded = [], {}
+    for i, cfg in enumerate(cfgs):
+        rec = sm.recorded_evals(Path(cfg.run_dir))
+        missing = [x for x in eval_steps(cfg) if x not in rec.steps]
+        if missing:
+            todo.append((i, missing))
+            recorded[i] = rec
+    return todo, recorded
+
+
+def compile_ahead(s: Settings) -> bool:
+    if s.compile_ahead is not None:
+        return s.compile_ahead
+    import jax
+
+    return jax.default_backend() != "cpu"
+
+
+class _CompileAhead(threading.Thread):
+    """Compiles the deferred evaluation's programs while the runs train, so the evaluation after
+    the training only runs them (`batch.precompile`): each program's shapes come from a run's
+    first checkpoint, repeated for the steps it will evaluate. On an accelerator the training
+    leaves the host's cores idle; the compiles (tens of seconds each at a 1000-step horizon)
+    then cost nothing. A failure here only logs: the evaluation compiles as it would anyway."""
+
+    def __init__(self, cfgs: list[RunConfig], final_episodes: int | None, one_sample: bool):
+        super().__init__(name="compile-ahead", daemon=True)
+        self.cfgs, self.final_episodes, self.one_sample = cfgs, final_episodes, one_sample
+        self.stopped = threading.Event()
+        self.seconds = 0.0
+
+    def _first_checkpoints(self) -> list[int] | None:
+        while not self.stopped.is_set():
+            firsts = [ck.first_step(cfg.run_dir) for cfg in self.cfgs]
+            if all(x is not None for x in firsts):
+                return firsts
+            self.stopped.wait(1.0)
+        return None
+
+    def run(self) -> None:
+        try:
+            firsts = self._first_checkpoints()
+            if firsts is None:
+                return
+            cfgs = self.cfgs
+            todo, _ = _deferred_todo(cfgs)
+            record_xy = cfgs[0].env.name == "ant_maze"
+            backend = cfgs[0].eval.backend
+            plan = _programs_of_plan(cfgs, todo, self.final_episodes, record_xy)
+            for n, part, xy, sampled in plan:
+                if self.stopped.is_set():
+                    return
+                runs = [_standing_in(cfgs[i].run_dir, firsts[i], xs) for i, xs in part]
+                self.seconds += batch.precompile(runs, n, None, backend, record_xy=xy)
+                if self.one_sample and sampled:
+                    ones = [batch.with_sampling(runs[k], ONE_SAMPLE) for k in sampled]
+                    self.seconds += batch.precompile(ones, n, None, backend)
+                log.info("compiled ahead the evaluation at %d episodes (%.1f s so far)", n,
+                         self.seconds)  # fmt: skip
+        except Exception as e:  # noqa: BLE001 - the evaluation compiles by itself then
+            log.warning("compiling the evaluation ahead failed (%s); it compiles later", e)
+
+    def finish(self, wait: bool) -> None:
+        if not wait:
+            self.stopped.set()
+        self.join(timeout=None if wait else 0.0)
+
+
+def _standing_in(run_dir: str, first: int, steps: list[int]) -> batch.RunCheckpoints:
+    """A run's first checkpoint repeated once per step of `steps`: the shapes of those steps."""
+    import jax
+    import jax.numpy as jnp
+
+    run = batch.load_run(run_dir, [first])
+    states = jax.tree.map(lambda x: jnp.repeat(x, len(steps), axis=0), run.states)
+    return dataclasses.replace(run, steps=list(steps), states=states)
 
 
 def _deferred_evaluation(
@@ -690,13 +806,7 @@ def _deferred_evaluation(
     with num_candidates=1. {index in cfgs: {"steps", "history", "timing", "share",
     "evaluated_steps", "episodes", "one_sample"}}; the history is the run's complete one,
     (evaluations, seeds); `timing` is the whole call's, `share` this run's part of it."""
-    todo, recorded = [], {}
-    for i, cfg in enumerate(cfgs):
-        rec = sm.recorded_evals(Path(cfg.run_dir))
-        missing = [x for x in eval_steps(cfg) if x not in rec.steps]
-        if missing:
-            todo.append((i, missing))
-            recorded[i] = rec
+    todo, recorded = _deferred_todo(cfgs)
     if not todo:
         return {}
     # Ant-maze: the torso paths too, for the report's trajectory pictures (an extra output of

@@ -144,6 +144,7 @@ def train_cost(run_dir: Path, deferred: dict | None = None) -> dict[str, Any]:
             "run_s": round(t["run_s"], 3),
             "load_s": round(t.get("load_s", 0.0), 3),
             "programs": t.get("programs", 1),
+            "precompiled": t.get("precompiled", 0),  # of those, compiled during the training
             "share": round(share, 4),
         }
     return {

@@ -96,6 +96,18 @@ def latest_step(run_dir: str | os.PathLike) -> int | None:
         mngr.close()
 
 
+def first_step(run_dir: str | os.PathLike) -> int | None:
+    """The run's first complete checkpoint step (None: none), read without creating anything."""
+    if not checkpoint_dir(run_dir).is_dir():
+        return None
+    mngr = Checkpointer(run_dir, read_only=True)
+    try:
+        steps = mngr.steps()
+        return steps[0] if steps else None
+    finally:
+        mngr.close()
+
+
 def abstract_state(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int) -> TrainState:
     init, _ = make_train(cfg, agent, obs_dim, act_dim)
     return jax.eval_shape(
