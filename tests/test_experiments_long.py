@@ -60,6 +60,34 @@ def test_episode_plan_splits_the_rat_window():
     assert runner.episode_plan(cfg, steps[:3], 100) == [(10, steps[:3])]
 
 
+def test_accelerator_evaluations_are_not_split_into_blocks(monkeypatch):
+    """On an accelerator a run's policy block stays None, so the long protocol's 100-episode
+    evaluations of a run trained with `eval.episodes=10` run as one batch, not as blocks of 10
+    in eight compacted stages (each a copy of the EAS policy to compile); a config stored with
+    the block of all its episodes reads back as no block."""
+    import jax
+
+    from mjx_edp.eval.evaluator import stage_sizes
+    from mjx_edp.train.config import RunConfig
+
+    cfg = runner.train_config(
+        tables.select("locomotion", ["hopper-medium", "edp_td3"])[0],
+        runner.Settings(steps=1000, eval_every=100, episodes=10, deferred_eval=True),
+    )
+    assert cfg.eval.policy_block == 25  # this CPU: the cache-sized blocks
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    gpu_eval = {"policy_block": None, "backend": "mjx"}
+    unresolved = {**cfg.to_dict(), "eval": {**cfg.to_dict()["eval"], **gpu_eval}}
+    on_gpu = RunConfig.from_dict(unresolved).resolve()
+    assert on_gpu.eval.policy_block is None
+    assert stage_sizes(100, on_gpu.eval.policy_block) == [100]
+    stored = {**cfg.to_dict(), "eval": {**cfg.to_dict()["eval"], "policy_block": 10}}
+    assert RunConfig.from_stored(stored).eval.policy_block is None
+    assert len(stage_sizes(100, 10)) == 8  # what such a config did before
+    kept = {**cfg.to_dict(), "eval": {**cfg.to_dict()["eval"], "policy_block": 25}}
+    assert RunConfig.from_stored(kept).eval.policy_block == 25
+
+
 def test_long_protocol_summaries(long_run):
     _, s, cells, out = long_run
     assert out.done == [c.key for c in cells] and not out.failed

@@ -70,7 +70,7 @@ class EvalSection:
     episodes: int = 100
     backend: str = "auto"  # "auto" | "mjx" | "c"
     at_start: bool = False  # also evaluate the untrained policy at step 0
-    policy_block: int | None = None  # episodes per policy call; None -> 25 on CPU, all on GPU
+    policy_block: int | None = None  # episodes per policy call; None -> 25 on CPU, all elsewhere
     # With policy blocks: roll out in stages of shrinking batches that set ended episodes aside
     # (`evaluator.make_evaluator`; the same episodes, 2-3x faster on CPU for a half-trained hopper)
     compact: bool = True
@@ -151,10 +151,16 @@ class RunConfig:
     def from_stored(cls, tree: dict[str, Any]) -> RunConfig:
         """`from_dict` of a config a run or a summary recorded. One written before
         `sampling.spacing` and `sampling.t_end` were keys ran with the sampler of that time,
-        time-uniform steps ending at 1e-3: it keeps it whatever the defaults are now."""
+        time-uniform steps ending at 1e-3: it keeps it whatever the defaults are now. One resolved
+        on an accelerator before `eval.policy_block` stayed None there recorded a block of all
+        its `eval.episodes`: that is no block, for any episode count (how the episodes are
+        batched, never which ones)."""
         sampling = tree.get("sampling")
         if isinstance(sampling, dict):
             tree = {**tree, "sampling": {"spacing": "time_uniform", "t_end": 1e-3, **sampling}}
+        ev = tree.get("eval")
+        if isinstance(ev, dict) and ev.get("policy_block") == ev.get("episodes", object()):
+            tree = {**tree, "eval": {**ev, "policy_block": None}}
         return cls.from_dict(tree)
 
     def with_sampling(self, **overrides: Any) -> RunConfig:
@@ -183,9 +189,11 @@ class RunConfig:
         ev = self.eval
         if ev.backend == "auto":
             ev = dataclasses.replace(ev, backend="c" if jax.default_backend() == "cpu" else "mjx")
-        if ev.policy_block is None:
-            block = 25 if jax.default_backend() == "cpu" else ev.episodes
-            ev = dataclasses.replace(ev, policy_block=block)
+        if ev.policy_block is None and jax.default_backend() == "cpu":
+            # On accelerators it stays None: every evaluation's episodes in one call, whatever
+            # their count (a block of `eval.episodes` would split the 100-episode evaluations of
+            # the long protocol into blocks, one compacted stage each: minutes of compile).
+            ev = dataclasses.replace(ev, policy_block=25)
         train = self.train
         chunk = fitting_chunk(train.chunk, self.chunk_intervals())
         if chunk != train.chunk:
