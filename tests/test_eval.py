@@ -233,10 +233,19 @@ def test_batched_checkpoint_evaluation_reproduces_training_scores(runs, tmp_path
     assert (out / "curves.png").stat().st_size > 0
     # A chosen checkpoint, other episodes, and the out directory is never reused.
     out2 = tmp_path / "ev2"
-    assert eval_cli.main([f"run={b}", "checkpoints=40", "seed=1", "episodes=6", f"out={out2}"]) == 0
+    assert (
+        eval_cli.main(
+            [f"run={b}", "checkpoints=40", "eval.seed=1", "eval.episodes=6", f"out={out2}"]
+        )
+        == 0
+    )
     r2 = json.loads((out2 / "results.json").read_text())["runs"][0]["checkpoints"]
     assert [c["step"] for c in r2] == [40] and r2[0]["episodes"] == 6
     assert eval_cli.main([f"run={b}", f"out={out2}"]) == 2
+    # the training CLI's names: the old bare keys say which key they are now
+    for old, new in (("episodes=6", "eval.episodes=6"), ("seed=1", "eval.seed=1")):
+        with pytest.raises(ConfigError, match=f"the key is {new.split('=')[0]}.*write {new}"):
+            eval_cli.parse([f"run={b}", old])
 
 
 def test_sampler_overrides_are_applied_and_recorded(runs, tmp_path, capsys):
@@ -320,7 +329,9 @@ def test_sampler_variants_script(runs, tmp_path, capsys):
 def test_gymnasium_cross_check(runs, tmp_path):
     _, a, _ = runs
     out = tmp_path / "gym"
-    assert eval_cli.main([f"run={a}", "backend=gymnasium", "gym_episodes=4", f"out={out}"]) == 0
+    assert (
+        eval_cli.main([f"run={a}", "eval.backend=gymnasium", "gym_episodes=4", f"out={out}"]) == 0
+    )
     check = json.loads((out / "results.json").read_text())["gymnasium"][0]
     assert check["step"] == 40 and np.isfinite(check["gym_mean"])
     # Random-ish tiny policies on 20-step episodes: both sides score about 1.2 (alive bonus).

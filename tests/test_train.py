@@ -306,7 +306,7 @@ def test_mjx_and_c_evaluation_agree(full_run, tmp_path):
     scores = {}
     for backend in ("c", "mjx"):
         out = tmp_path / backend
-        assert eval_cli.main([f"run={run_dir}", f"backend={backend}", f"out={out}"]) == 0
+        assert eval_cli.main([f"run={run_dir}", f"eval.backend={backend}", f"out={out}"]) == 0
         report = json.loads((out / "results.json").read_text())
         scores[backend] = [c["mean"] for c in report["runs"][0]["checkpoints"]]
     np.testing.assert_allclose(scores["mjx"], scores["c"], atol=0.05)

@@ -8,18 +8,20 @@ seeds), `results.json`, `curves.png`, and for ant-maze `trajectories_<run>.png` 
 seed 0). Keys:
 
   run=DIR | DIR/checkpoints/STEP   (repeatable)       checkpoints=all | last | 20000,40000
-  episodes=N (default: each run's eval.episodes)      seed=N (default: the training run's
+  eval.episodes=N (default: each run's eval.episodes) eval.seed=N (default: the training run's
                                                       evaluation episodes; N draws others)
-  backend=auto | mjx | c | gymnasium                  gym_episodes=10
+  eval.backend=auto | mjx | c | gymnasium             gym_episodes=10
   out=DIR                                             sampling.FIELD=VALUE (repeatable)
 
+`eval.*` and `sampling.*` keys mean what they mean to `python -m mjx_edp.train`: the episodes of
+an evaluation, its physics (and here also `gymnasium`), the sampler.
 `sampling.FIELD=VALUE` evaluates with the runs' sampler changed (any field of the `sampling`
 section: `sampling.num_candidates=1` switches EAS off, `sampling.init_noise_scale=0`,
 `sampling.policy_scale=1.5`, `sampling.nfe=30`, `sampling.episode_noise=true` (the policy's noise
 drawn once per episode, not every step), ...); the table and results.json record it.
 A run without a sampler (TD3+BC's deterministic actor) is refused with it.
 
-`backend=gymnasium` (locomotion) also evaluates the last checkpoint of each run in Gymnasium's
+`eval.backend=gymnasium` (locomotion) also evaluates the last checkpoint of each run in Gymnasium's
 MuJoCo C env, one episode at a time with a jitted policy call per step, and reports its score
 next to the batched one with their agreement (z-score of the difference).
 """
@@ -37,7 +39,9 @@ from mjx_edp.train.checkpoint import CheckpointError
 from mjx_edp.train.config import ConfigError, SamplingSection
 
 USAGE = __doc__.split("\n\n")[0]
-KEYS = ("run", "checkpoints", "episodes", "seed", "backend", "gym_episodes", "out")
+KEYS = ("run", "checkpoints", "eval.episodes", "eval.seed", "eval.backend", "gym_episodes", "out")
+# Keys of this CLI's earlier grammar, and what they are now (the training CLI's `eval.*` names).
+RENAMED = {"episodes": "eval.episodes", "seed": "eval.seed", "backend": "eval.backend"}
 SAMPLING_FIELDS = {f.name: f.type for f in dataclasses.fields(SamplingSection)}
 
 
@@ -75,18 +79,24 @@ def parse(argv: list[str]) -> EvalArgs:
                 raise ConfigError(f"unknown key {key!r}; sampling fields: {list(SAMPLING_FIELDS)}")
             kw["sampling"] = kw.get("sampling", ()) + ((field, _sampling_value(field, value)),)
             continue
+        if key in RENAMED:
+            raise ConfigError(
+                f"{key}={value}: the key is {RENAMED[key]} (as in python -m mjx_edp.train): "
+                f"write {RENAMED[key]}={value}"
+            )
         if key not in KEYS:
             raise ConfigError(
                 f"unknown key {key!r}; keys: {list(KEYS)} and sampling.FIELD ({list(SAMPLING_FIELDS)})"
             )
+        field = key.removeprefix("eval.")
         if key == "run":
             runs.append(value)
-        elif key in ("episodes", "seed", "gym_episodes"):
+        elif field in ("episodes", "seed", "gym_episodes"):
             try:
-                kw[key] = int(value)
+                kw[field] = int(value)
             except ValueError:
                 raise ConfigError(f"{key}={value!r}: expected an integer") from None
-            if kw[key] < (0 if key == "seed" else 1):
+            if kw[field] < (0 if field == "seed" else 1):
                 raise ConfigError(f"{key}={value}: must be positive")
         elif key == "checkpoints":
             if value in ("all", "last"):
@@ -98,10 +108,10 @@ def parse(argv: list[str]) -> EvalArgs:
                     raise ConfigError(
                         f"checkpoints={value!r}: all, last, or comma-separated steps"
                     ) from None
-        elif key == "backend":
+        elif field == "backend":
             if value not in ("auto", "mjx", "c", "gymnasium"):
-                raise ConfigError(f"backend={value!r}: choose auto, mjx, c or gymnasium")
-            kw[key] = value
+                raise ConfigError(f"{key}={value!r}: choose auto, mjx, c or gymnasium")
+            kw[field] = value
         else:
             kw[key] = value
     if not runs:

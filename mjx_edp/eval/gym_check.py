@@ -1,6 +1,6 @@
 """Cross-check in Gymnasium's MuJoCo C environments (`Hopper-v4`, `Walker2d-v4`, `HalfCheetah-v4`,
 the gym-v2 tasks D4RL used): the authors' way of evaluating — one env stepped in Python, one
-jitted policy call (with EAS) per step. Used by `python -m mjx_edp.eval backend=gymnasium` and by
+jitted policy call (with EAS) per step. Used by `python -m mjx_edp.eval eval.backend=gymnasium` and by
 `benchmarks/eval_throughput.py` as the sequential baseline."""
 
 from __future__ import annotations
