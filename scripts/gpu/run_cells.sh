@@ -35,7 +35,8 @@
 # Several selections separated by "+" run as parallel runner processes on the one GPU, e.g.
 #   ... locomotion 540 100000 hopper-medium hopper-medium-replay edp_iql + hopper-medium diffusion_bc
 # (one program's compile on the CPU overlaps the other's training; size the budget for the sum
-# of their GPU work: the GPU time-slices them).
+# of their GPU work: the GPU time-slices them). That pays for short cells only: at 1M steps two
+# trainings side by side took twice as long as one after the other (docs/findings.md, section 10).
 # EXTRA (env) adds runner options (a CPU smoke test: EXTRA="--eval-every 100 --episodes 2 --seeds 2
 # --set train.chunk=50 --metrics /tmp/m"; the long-run protocol: EXTRA="--episodes 10
 # --final-episodes 100 --one-sample"); METRICS (env) is where the summaries are (results/metrics);
