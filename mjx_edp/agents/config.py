@@ -19,6 +19,7 @@ preset does too on locomotion (`reward_normalization="return_range"`; "none" for
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 from mjx_edp.diffusion.samplers import SamplingConfig
 
@@ -110,6 +111,8 @@ class TD3BCConfig:
     noise_clip: float = 0.5
     normalize_obs: bool = True
     reward_transform: str = "none"
+    # Raw dataset rewards, always: a constant, not a field (`EDPConfig.reward_normalization`).
+    reward_normalization: ClassVar[str] = "none"
 
     def replace(self, **kw) -> TD3BCConfig:
         return dataclasses.replace(self, **kw)

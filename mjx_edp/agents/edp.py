@@ -7,6 +7,7 @@ Pure functions over an `EDPState` pytree:
     update(state, batch, key) -> (state, metrics)     # one gradient step of every network
     act(state, obs, key, sampling_config) -> action   # DPM-Solver / DDPM, optional EAS
 The config is static data inside the state, so `jax.jit(update)` compiles one program per config.
+The agents of this update (EDP-TD3 / CRR / IQL and diffusion BC) are registered at the end.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from mjx_edp.agents.config import EDPConfig
+from mjx_edp.agents.config import EVAL_SAMPLING, EDPConfig, diffusion_bc_preset, edp_preset
+from mjx_edp.agents.spec import per_family, register
 from mjx_edp.agents.updates import (
     gradient_step,
     make_optimizer,
@@ -276,3 +278,22 @@ def update(state: EDPState, batch: Transitions, key: jax.Array, eta: jax.Array |
     )
     metrics["train/target_mean"] = jnp.mean(y)
     return state, metrics
+
+
+# ---------------------------------------------------------------- agents
+
+# The three improvement terms, and diffusion BC (eta = 0): one update, so runs of EDP-TD3 and
+# diffusion BC can share a program with eta traced per run.
+_EDP = dict(
+    init=init,
+    update=update,
+    act=act,
+    config_class=EDPConfig,
+    eval_sampling=EVAL_SAMPLING,
+    traced_eta=True,
+    eta_metrics=IMPROVEMENT_METRICS,
+)
+register("edp_td3", presets=per_family(edp_preset, "td3"), **_EDP)
+register("edp_crr", presets=per_family(edp_preset, "crr"), **_EDP)
+register("edp_iql", presets=per_family(edp_preset, "iql"), **_EDP)
+register("diffusion_bc", presets=per_family(diffusion_bc_preset), **_EDP)

@@ -1,9 +1,13 @@
-"""`make_agent(name, family, **overrides)`: the six agents by name, with their presets bound.
+"""`make_agent(name, family, **overrides)`: the agents by name, with their presets bound.
 
 agent = make_agent("edp_iql", family="antmaze")
 state = agent.init(key, obs_dim, act_dim)
 state, metrics = jax.jit(agent.update)(state, batch, key)
 action = agent.act(state, obs, key, agent.eval_sampling)
+
+Each agent module registers its agents (`spec.register`); importing the modules here fills the
+registry, so `AGENT_NAMES` lists them in registration order. `agent_spec(name)` is the rest of what
+the training code needs to know of an agent (`spec.AgentSpec`).
 """
 
 from __future__ import annotations
@@ -12,9 +16,13 @@ import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-from mjx_edp.agents import config as cfgs
-from mjx_edp.agents import diffusion_ql, edp, td3bc
+from mjx_edp.agents import diffusion_ql, edp, td3bc  # noqa: F401  (they register their agents)
+from mjx_edp.agents.spec import SPECS, AgentSpec
 from mjx_edp.diffusion.samplers import SamplingConfig
+
+AGENT_NAMES = tuple(SPECS)
+# `algo.name=auto`: the paper's choice per task family.
+DEFAULT_AGENT = {"locomotion": "edp_td3", "antmaze": "edp_iql"}
 
 
 class Agent(NamedTuple):
@@ -26,37 +34,20 @@ class Agent(NamedTuple):
     eval_sampling: SamplingConfig | None  # the authors' evaluation sampler for this agent
 
 
-def _edp(algo):
-    return lambda family, **kw: cfgs.edp_preset(algo, family, **kw)
-
-
-_AGENTS = {
-    "edp_td3": (edp, _edp("td3")),
-    "edp_crr": (edp, _edp("crr")),
-    "edp_iql": (edp, _edp("iql")),
-    "diffusion_bc": (edp, cfgs.diffusion_bc_preset),
-    "diffusion_ql": (diffusion_ql, cfgs.diffusion_ql_preset),
-    "td3bc": (td3bc, cfgs.td3bc_preset),
-}
-AGENT_NAMES = tuple(_AGENTS)
+def agent_spec(name: str) -> AgentSpec:
+    if name not in SPECS:
+        raise KeyError(f"unknown agent {name!r}; choose from {AGENT_NAMES}")
+    return SPECS[name]
 
 
 def make_agent(name: str, family: str = "locomotion", **overrides) -> Agent:
-    if name not in _AGENTS:
-        raise KeyError(f"unknown agent {name!r}; choose from {AGENT_NAMES}")
-    module, preset = _AGENTS[name]
-    config = preset(family, **overrides)
-    if module is td3bc:
-        eval_sampling = None
-    elif module is diffusion_ql:
-        eval_sampling = SamplingConfig(method="ddpm", num_candidates=50)
-    else:
-        eval_sampling = cfgs.EVAL_SAMPLING
+    spec = agent_spec(name)
+    config = spec.config(family, **overrides)
     return Agent(
         name=name,
         config=config,
-        init=functools.partial(module.init, config=config),
-        update=module.update,
-        act=module.act,
-        eval_sampling=eval_sampling,
+        init=functools.partial(spec.init, config=config),
+        update=spec.update,
+        act=spec.act,
+        eval_sampling=spec.eval_sampling,
     )

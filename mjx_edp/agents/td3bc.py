@@ -5,7 +5,8 @@ TD target with target-policy smoothing (noise 0.2 clipped at 0.5), actor and tar
 `policy_delay` = 2 steps, observations normalised by the dataset mean / std kept in the state.
 
 Same interface as `edp`: init / update / act over a `TD3BCState` pytree; `with_obs_stats`
-stores the normaliser (`obs_stats(data)` computes it).
+stores the normaliser (`obs_stats(data)` computes it), which its registration at the end hands
+to the training code (`spec.AgentSpec.with_obs_stats`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from mjx_edp.agents.config import TD3BCConfig
+from mjx_edp.agents.config import TD3BCConfig, td3bc_preset
+from mjx_edp.agents.spec import per_family, register
 from mjx_edp.agents.updates import gradient_step, make_optimizer, polyak, transform_reward
 from mjx_edp.data.dataset import Transitions
 from mjx_edp.diffusion import samplers
@@ -178,3 +180,15 @@ def update(state: TD3BCState, batch: Transitions, key: jax.Array):
         "train/target_mean": jnp.mean(y),
     }
     return state, metrics
+
+
+register(
+    "td3bc",
+    init=init,
+    update=update,
+    act=act,
+    config_class=TD3BCConfig,
+    presets=per_family(td3bc_preset),
+    eval_sampling=None,  # a deterministic actor
+    with_obs_stats=with_obs_stats,
+)

@@ -7,7 +7,8 @@ rejects bad values with one `ConfigError` naming the key, the value and the vali
 Defaults that depend on other keys are resolved here, once (`resolve`):
 - `dataset`: `antmaze-umaze` for ant_maze, `<env>-medium` for the runners; with `dataset_path`
   and no `dataset`, the label comes from the file (its metadata's name, else its file name);
-- `algo.name: auto`: `edp_iql` for ant_maze, `edp_td3` for locomotion (the paper's choices);
+- `algo.name: auto`: `edp_iql` for ant_maze, `edp_td3` for locomotion (the paper's choices,
+  `agents.registry.DEFAULT_AGENT`);
 - `sampling.method: auto`: the agent's own evaluation sampler (DPM-Solver for EDP, DDPM for
   Diffusion-QL), with EAS over `sampling.num_candidates` (50, Alg. 2);
 - `eval.backend: auto`: MuJoCo C physics (`c`) on CPU, MJX on accelerators;
@@ -27,7 +28,7 @@ from typing import Any
 
 import jax
 
-from mjx_edp.agents.registry import AGENT_NAMES
+from mjx_edp.agents.registry import AGENT_NAMES, DEFAULT_AGENT
 from mjx_edp.data import registry as data_registry
 from mjx_edp.diffusion.samplers import METHODS as SAMPLING_METHODS
 from mjx_edp.diffusion.samplers import SPACINGS as SAMPLING_SPACINGS
@@ -182,8 +183,7 @@ class RunConfig:
             dataset = "antmaze-umaze" if self.env.name == "ant_maze" else f"{self.env.name}-medium"
         algo = self.algo
         if algo.name == "auto":
-            name = "edp_iql" if self.env.name == "ant_maze" else "edp_td3"
-            algo = dataclasses.replace(algo, name=name)
+            algo = dataclasses.replace(algo, name=DEFAULT_AGENT[self.family])
         if algo.hidden is not None:
             algo = dataclasses.replace(algo, hidden=tuple(int(h) for h in algo.hidden))
         ev = self.eval

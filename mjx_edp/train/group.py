@@ -19,10 +19,11 @@ in the last bits too). `tests/test_train_group.py` checks allclose (as for 1 vs 
 - Evaluation: one env for all cells, so all runs are the policy axis of one compiled evaluation.
 - Algorithms of one update ("several algorithms of one shape"): EDP-TD3 and diffusion BC are
   `edp.update` with other loss weights (eta 1 / 0, Table 3), so they share a program, eta a
-  per-run traced value (`Layout.etas`; `agent_identity` leaves it out). A diffusion BC run then
-  computes the improvement term it multiplies by zero (its solo program skips it), and logs
-  what its solo run logs (`cell_metrics` drops `edp.IMPROVEMENT_METRICS`). EDP-CRR / IQL are
-  other computations (CRR's sampled baseline, IQL's V): separate programs.
+  per-run traced value (`Layout.etas`; `agent_identity` leaves it out where the agent's spec has
+  `traced_eta`). A diffusion BC run then computes the improvement term it multiplies by zero
+  (its solo program skips it), and logs what its solo run logs (`cell_metrics` drops the spec's
+  `eta_metrics`). EDP-CRR / IQL are other computations (CRR's sampled baseline, IQL's V):
+  separate programs.
 
 A `Layout` of one cell is a solo run: `program.make_train`'s program as it is.
 """
@@ -38,8 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from mjx_edp.agents import edp
-from mjx_edp.agents.registry import Agent
+from mjx_edp.agents.registry import Agent, agent_spec
 from mjx_edp.data import dataset as ds
 from mjx_edp.data.dataset import Transitions
 from mjx_edp.train.config import ConfigError, RunConfig
@@ -84,7 +84,7 @@ def make_group_train(
     """`make_train` for several cells: `init(keys, means, stds)` with one key and normalizer
     row per cell (each cell's seeds split from its key as a solo run's are), and
     `train_chunk(state, rows)` over every run at once; `etas` (runs,): each run's loss weight,
-    traced (`edp.update`'s `eta`), or None for the config's."""
+    traced (the `eta` of an update whose spec has `traced_eta`), or None for the config's."""
     init_one, chunk_one = make_run_fns(cfg, agent, obs_dim, act_dim, sample_rows)
     seeds = cfg.num_seeds
 
@@ -104,12 +104,6 @@ def make_group_train(
     return init, train_chunk
 
 
-def _traced_eta(agent: Agent) -> bool:
-    """The agent's update takes its loss weight eta as a traced value (EDP's, not Diffusion-QL's
-    or TD3+BC's)."""
-    return agent.update is edp.update
-
-
 def agent_identity(cfg: RunConfig) -> dict:
     """What the agents of cells must share to be one program's: the update function and its
     config, less eta where the update takes it traced (EDP-TD3 = diffusion BC but for eta)."""
@@ -119,7 +113,7 @@ def agent_identity(cfg: RunConfig) -> dict:
         return cfg.to_dict()["algo"]
     agent = build_agent(cfg)
     conf = dataclasses.asdict(agent.config)
-    if _traced_eta(agent):
+    if agent_spec(agent.name).traced_eta:
         conf.pop("eta")
     return {"update": f"{agent.update.__module__}.{agent.update.__name__}", "config": conf}
 
@@ -171,7 +165,7 @@ class Layout:
         if not self.stacked:
             return None
         agents = [build_agent(c) for c in self.cfgs]
-        etas = tuple(float(a.config.eta) if _traced_eta(a) else None for a in agents)
+        etas = tuple(float(a.config.eta) if agent_spec(a.name).traced_eta else None for a in agents)
         return etas if len(set(etas)) > 1 else None
 
     @property
@@ -240,5 +234,6 @@ class Layout:
         term's)."""
         if not self.stacked:
             return metrics
-        skip = edp.IMPROVEMENT_METRICS if self.cell_etas and self.cell_etas[d] == 0.0 else ()
+        zero_eta = self.cell_etas and self.cell_etas[d] == 0.0
+        skip = agent_spec(self.cfgs[d].algo.name).eta_metrics if zero_eta else ()
         return {k: np.asarray(v)[self._runs_of(d)] for k, v in metrics.items() if k not in skip}

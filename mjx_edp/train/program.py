@@ -20,8 +20,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from mjx_edp import parallel
-from mjx_edp.agents import td3bc
-from mjx_edp.agents.registry import Agent
+from mjx_edp.agents.registry import Agent, agent_spec
 from mjx_edp.agents.updates import run_updates
 from mjx_edp.data.dataset import sample_batch
 from mjx_edp.train.config import RunConfig
@@ -32,7 +31,7 @@ class TrainState:
     agent: Any  # agent states stacked on a leading seed (run) axis
     rng: jax.Array  # (num_seeds, 2) training keys, split every chunk
     step: jax.Array  # () int32: updates done
-    obs_mean: jax.Array  # normalizer stats of the dataset (TD3+BC uses them)
+    obs_mean: jax.Array  # normalizer stats of the dataset (`AgentSpec.with_obs_stats`: TD3+BC's)
     obs_std: jax.Array
 
 
@@ -54,17 +53,19 @@ def eval_key(cfg: RunConfig, step: int) -> jax.Array:
 
 
 def make_run_fns(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int, sample: Callable):
-    """One seed's `init_one(key, obs_mean, obs_std) -> (agent state, key)` and
-    `chunk_one(state, key, data[, eta]) -> (state, key, metrics)` (`train.chunk` updates, metrics
-    averaged over them), batches drawn by `sample(data, key, batch_size)`; `eta`: the run's
-    traced loss weight (`edp.update`), for a program whose runs differ in it."""
+    """One seed's `init_one(key, obs_mean, obs_std) -> (agent state, key)` (the stats stored where
+    the agent's spec has `with_obs_stats`) and `chunk_one(state, key, data[, eta]) -> (state, key,
+    metrics)` (`train.chunk` updates, metrics averaged over them), batches drawn by
+    `sample(data, key, batch_size)`; `eta`: the run's traced loss weight (a spec with
+    `traced_eta`), for a program whose runs differ in it."""
     batch_size = agent.config.batch_size
+    with_obs_stats = agent_spec(agent.name).with_obs_stats
 
     def init_one(k, obs_mean, obs_std):
         k_init, k_train = jax.random.split(k)
         state = agent.init(k_init, obs_dim, act_dim)
-        if isinstance(state, td3bc.TD3BCState):
-            state = td3bc.with_obs_stats(state, obs_mean, obs_std)
+        if with_obs_stats is not None:
+            state = with_obs_stats(state, obs_mean, obs_std)
         return state, k_train
 
     def chunk_one(state, key, data, eta=None):

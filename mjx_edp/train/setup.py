@@ -115,7 +115,7 @@ def data_digest(transitions) -> str:
 
 def scale_rewards(transitions, agent_config, cfg: RunConfig):
     """The dataset with the agent's `reward_normalization` applied (logged; 1 leaves it as is)."""
-    kind = getattr(agent_config, "reward_normalization", "none")  # TD3+BC has none
+    kind = agent_config.reward_normalization
     source = cfg.dataset_path or cfg.dataset
     scale = ds.reward_scale(transitions, kind, source)
     if scale == 1.0:
