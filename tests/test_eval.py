@@ -368,7 +368,7 @@ def test_missing_and_corrupt_checkpoints_fail_cleanly(runs, tmp_path, capsys):
         ([f"run={empty}"], "has no checkpoints", False),
         ([f"run={a}", "checkpoints=999"], "no checkpoint at step(s) [999]", False),
         ([f"run={broken}"], "damaged", True),
-        ([f"run={a}", "episodes=zero"], "expected an integer", False),
+        ([f"run={a}", "eval.episodes=zero"], "expected an integer", False),
         (["colour=red"], "unknown key", False),
     ]
     for args, message, subprocess_ in cases:

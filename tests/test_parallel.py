@@ -3,8 +3,10 @@ XLA host devices in one subprocess (`tests/parallel_run.py`: the device count is
 is imported) gives each seed the same parameters, metrics and per-episode returns (to float
 rounding: XLA's kernels for a batch of 1 and of 4 seeds round differently, as they do between
 `num_seeds=1` and `num_seeds=4` on one device); the run records its meshes; a
-`jax.distributed` cluster of one process starts from the config keys. Slow: two processes of 2
-devices each on localhost (gloo) reproduce the one-process 4-device run bit for bit."""
+`jax.distributed` cluster of one process starts from the config keys. The device-count tests
+are slow (`pytest -m slow`: one subprocess compiles the run for 1 and for 4 devices); so is the
+check that two processes of 2 devices each on localhost (gloo) reproduce the one-process 4-device
+run bit for bit. The mesh and config-key tests stay in the default run."""
 
 from __future__ import annotations
 
@@ -54,6 +56,7 @@ def _params(result):
     return {k: v for k, v in result.items() if k.startswith("param_")}
 
 
+@pytest.mark.slow  # a subprocess on 1 and 4 XLA devices (about a minute on 2 cores)
 def test_training_does_not_depend_on_device_count(four):
     _, (one, info1), (many, info4) = four
     p1, p4 = _params(one), _params(many)
@@ -70,6 +73,7 @@ def test_training_does_not_depend_on_device_count(four):
     assert "eval/return" in m4[-1]  # the training-time evaluation, seeds split 4 ways
 
 
+@pytest.mark.slow  # a subprocess on 1 and 4 XLA devices (about a minute on 2 cores)
 def test_evaluation_does_not_depend_on_device_count(four):
     _, (one, info1), (many, info4) = four
     assert info1["batch_meshes"] == [{"seeds": 1, "episodes": 1}]
@@ -79,6 +83,7 @@ def test_evaluation_does_not_depend_on_device_count(four):
     assert one["batch_returns"].shape == (1, 1, 8)
 
 
+@pytest.mark.slow  # a subprocess on 1 and 4 XLA devices (about a minute on 2 cores)
 def test_meshes_and_run_info(four):
     _, (_, info1), (_, info4) = four
     assert info4["meshes"] == {

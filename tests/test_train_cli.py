@@ -46,6 +46,8 @@ def dataset(tmp_path_factory):
     return write_tiny_dataset(tmp_path_factory.mktemp("data") / "hopper-tiny.hdf5")
 
 
+@pytest.mark.slow  # a Hydra multirun in a subprocess; the CLI's parse errors and the in-process
+# train -> checkpoint -> batched evaluation (test_eval.py) stay in the default run
 def test_cli_sweep_end_to_end(dataset, tmp_path):
     r = _run(["-m", *TINY, f"dataset_path={dataset}", "runs_root=sweep", "seed=0,1"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
