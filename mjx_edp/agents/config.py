@@ -22,8 +22,7 @@ import dataclasses
 from typing import ClassVar
 
 from mjx_edp.diffusion.samplers import SamplingConfig
-
-FAMILIES = ("locomotion", "antmaze")
+from mjx_edp.envs.spec import FAMILIES  # the agent presets are per env family
 
 # Table 3 (Adroit and Kitchen rows are out of scope).
 TABLE3 = {

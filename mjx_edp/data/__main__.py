@@ -63,7 +63,7 @@ def info(path_or_name: str, timeouts: str = "auto") -> dict[str, Any]:
     else:
         data.notes.append("no complete episode (no row ends an episode): no returns or score")
     if env and returns.size:
-        if env == "ant_maze":
+        if registry.ENVS[env].goal_conditioned:  # returns are 0/1: the score is the success rate
             rate = float(scores.success(returns).mean())
             out["success_rate"] = rate
             out["normalized_score"] = float(scores.normalized_score(env, rate))

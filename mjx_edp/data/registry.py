@@ -32,33 +32,14 @@ from typing import Any
 from mjx_edp.data import minari, validate
 from mjx_edp.data.d4rl import FlatDataset, open_hdf5, qlearning_transitions, read_d4rl
 from mjx_edp.data.errors import DatasetError
+from mjx_edp.envs.registry import ANTMAZE_VARIANTS, LOCOMOTION_QUALITIES  # noqa: F401 (re-exported)
+from mjx_edp.envs.spec import SPECS, EnvSpec
 
 log = logging.getLogger(__name__)
 
 
-@dataclasses.dataclass(frozen=True)
-class EnvSpec:
-    name: str  # as `mjx_edp.envs` registers it
-    obs_dim: int
-    act_dim: int
-    terminals_end_episodes: bool  # False for ant-maze: terminals mark goal hits (scores.py)
-
-
-ENVS = {
-    "hopper": EnvSpec("hopper", 11, 3, True),
-    "walker2d": EnvSpec("walker2d", 17, 6, True),
-    "halfcheetah": EnvSpec("halfcheetah", 17, 6, True),
-    "ant_maze": EnvSpec("ant_maze", 29, 8, False),
-}
-LOCOMOTION_QUALITIES = ("random", "medium", "medium-replay", "medium-expert", "expert")
-ANTMAZE_VARIANTS = (
-    "umaze",
-    "umaze-diverse",
-    "medium-play",
-    "medium-diverse",
-    "large-play",
-    "large-diverse",
-)
+# The envs' own registrations (`mjx_edp.envs.registry`): shapes, episode ends, dataset names.
+ENVS: dict[str, EnvSpec] = SPECS
 # D4RL's antmaze-v2 files, named after the maze and the collection flags.
 _ANTMAZE_D4RL_FILE = {
     "umaze": "Ant_maze_u-maze_noisy_multistart_False_multigoal_False_sparse_fixed.hdf5",
@@ -87,17 +68,18 @@ class DatasetSpec:
 
 def _make_specs() -> dict[str, DatasetSpec]:
     specs = {}
-    for env in ("hopper", "walker2d", "halfcheetah"):
-        for quality in LOCOMOTION_QUALITIES:
-            name = f"{env}-{quality}"
-            d4rl_file = f"{env}_{quality.replace('-', '_')}-v2.hdf5"  # D4RL's download name
-            files = (d4rl_file, f"{name}-v2.hdf5", f"{name}.hdf5")
-            specs[name] = DatasetSpec(name, env, None, files, f"mujoco/{env}/{quality}")
-    for variant in ANTMAZE_VARIANTS:
-        name = f"antmaze-{variant}"
-        files = (_ANTMAZE_D4RL_FILE[variant], f"{name}-v2.hdf5", f"{name}.hdf5")
-        maze = variant.split("-")[0]
-        specs[name] = DatasetSpec(name, "ant_maze", maze, files, f"D4RL/antmaze/{variant}")
+    for env in ENVS.values():
+        for name in env.datasets:
+            variant = name.removeprefix(f"{env.dataset_prefix}-")
+            if env.has_maze:  # antmaze-v2: "{maze}[-{goals}]", files named after the maze
+                files = (_ANTMAZE_D4RL_FILE[variant], f"{name}-v2.hdf5", f"{name}.hdf5")
+                maze = variant.split("-")[0]
+                minari_id = f"D4RL/{env.dataset_prefix}/{variant}"
+            else:
+                d4rl_file = f"{env.name}_{variant.replace('-', '_')}-v2.hdf5"  # D4RL's download
+                files, maze = (d4rl_file, f"{name}-v2.hdf5", f"{name}.hdf5"), None
+                minari_id = f"mujoco/{env.name}/{variant}"
+            specs[name] = DatasetSpec(name, env.name, maze, files, minari_id)
     return specs
 
 
@@ -294,14 +276,9 @@ def _env_from_metadata(meta: dict[str, Any]) -> str | None:
         except (json.JSONDecodeError, AttributeError):
             env_id = ""
         low = env_id.lower()
-        for prefix, ours in (
-            ("hopper", "hopper"),
-            ("walker2d", "walker2d"),
-            ("halfcheetah", "halfcheetah"),
-            ("antmaze", "ant_maze"),
-        ):
-            if low.startswith(prefix):
-                return ours
+        for env in ENVS.values():
+            if low.startswith(env.dataset_prefix):
+                return env.name
     return None
 
 

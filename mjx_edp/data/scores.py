@@ -13,21 +13,21 @@ from __future__ import annotations
 
 import numpy as np
 
-# (ref_min, ref_max) per env, D4RL's REF_MIN_SCORE / REF_MAX_SCORE for the v2 datasets.
-REF_SCORES: dict[str, tuple[float, float]] = {
-    "hopper": (-20.272305, 3234.3),
-    "halfcheetah": (-280.178953, 12135.0),
-    "walker2d": (1.629008, 4592.3),
-    "ant_maze": (0.0, 1.0),
-}
-_ALIASES = {"antmaze": "ant_maze", "half_cheetah": "halfcheetah"}
+from mjx_edp.envs.spec import SPECS, env_spec
+
+# (ref_min, ref_max) per env, D4RL's REF_MIN_SCORE / REF_MAX_SCORE for the v2 datasets: a view
+# of the envs' registrations (`EnvSpec.ref_scores`).
+REF_SCORES: dict[str, tuple[float, float]] = {n: s.ref_scores for n, s in SPECS.items()}
 
 
 def ref_scores(env: str) -> tuple[float, float]:
-    key = _ALIASES.get(env, env)
-    if key not in REF_SCORES:
-        raise KeyError(f"no D4RL reference scores for env {env!r}; known: {sorted(REF_SCORES)}")
-    return REF_SCORES[key]
+    """(ref_min, ref_max) of an env, by name or alias ("antmaze", "half_cheetah")."""
+    try:
+        return env_spec(env, aliases=True).ref_scores
+    except ValueError:
+        raise KeyError(
+            f"no D4RL reference scores for env {env!r}; known: {sorted(REF_SCORES)}"
+        ) from None
 
 
 def normalized_score(env: str, returns):

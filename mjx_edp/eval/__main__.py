@@ -216,7 +216,7 @@ def _main(args: EvalArgs) -> int:
     backend = None if args.backend in ("auto", "gymnasium") else args.backend
     if backend is None:
         backend = "c" if jax.default_backend() == "cpu" else "mjx"
-    record_xy = any(r.config.env.name == "ant_maze" for r in runs)
+    record_xy = any(r.config.env_spec.has_maze for r in runs)  # for the trajectory plots
     results, timing = batch.evaluate_runs(runs, episodes, args.seed, backend, record_xy)
     summaries = [batch.summarize_run(res) for res in results]
     out.mkdir(parents=True, exist_ok=True)
@@ -270,7 +270,7 @@ def _main(args: EvalArgs) -> int:
             )
         report["gymnasium"] = checks
     for r, res in zip(runs, results, strict=True):
-        if r.config.env.name == "ant_maze":
+        if r.config.env_spec.has_maze:
             plot_trajectories(
                 mazes.get_maze(r.config.maze),
                 res["xy"][-1, 0],

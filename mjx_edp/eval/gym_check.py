@@ -11,7 +11,9 @@ import warnings
 import jax
 import numpy as np
 
-GYM_IDS = {"hopper": "Hopper-v4", "walker2d": "Walker2d-v4", "halfcheetah": "HalfCheetah-v4"}
+from mjx_edp.envs.spec import SPECS
+
+GYM_IDS = {n: s.gym_id for n, s in SPECS.items() if s.gym_id}  # the envs' registrations
 
 
 def make_gym_env(env_name: str, episode_length: int):

@@ -56,6 +56,7 @@ import os
 import sys
 from pathlib import Path
 
+from mjx_edp.envs.spec import FAMILIES
 from mjx_edp.experiments.tables import ALL, TABLES, PlanError
 
 
@@ -239,7 +240,7 @@ def cmd_report(args) -> int:
     def curves(summaries, suffix: str) -> dict[str, str]:
         """{family: the learning-curve figure's path relative to the report} where drawn."""
         made = {}
-        for family in ("locomotion", "antmaze"):
+        for family in FAMILIES:
             path = figures.learning_curves(
                 summaries.get(family, {}), family, fig_dir / f"learning_curves_{family}{suffix}.png"
             )

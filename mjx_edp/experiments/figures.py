@@ -201,7 +201,7 @@ def trajectories(
 
     run = batch.load_run(run_dir, "last")
     cfg = run.config
-    if cfg.env.name != "ant_maze":
+    if not cfg.env_spec.has_maze:
         raise ConfigError(f"{run_dir}: trajectories are for ant-maze runs, not {cfg.env.name}")
     backend = "c" if jax.default_backend() == "cpu" else "mjx"
     res, _ = batch.evaluate_runs([run], episodes, None, backend, record_xy=True)

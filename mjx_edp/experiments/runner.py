@@ -764,7 +764,7 @@ class _CompileAhead(threading.Thread):
                 return
             cfgs = self.cfgs
             todo, _ = _deferred_todo(cfgs)
-            record_xy = cfgs[0].env.name == "ant_maze"
+            record_xy = cfgs[0].env_spec.has_maze
             backend = cfgs[0].eval.backend
             plan = _programs_of_plan(cfgs, todo, self.final_episodes, record_xy)
             for n, part, xy, sampled in plan:
@@ -811,7 +811,7 @@ def _deferred_evaluation(
         return {}
     # Ant-maze: the torso paths too, for the report's trajectory pictures (an extra output of
     # the same program, not another compile; the scores are unchanged).
-    record_xy = cfgs[0].env.name == "ant_maze"
+    record_xy = cfgs[0].env_spec.has_maze
     evals, single, timing = _evaluate_plan(cfgs, todo, final_episodes, one_sample, record_xy)
     out = {}
     for i, missing in todo:
@@ -851,7 +851,7 @@ def _last_trajectories(cfgs: list[RunConfig], skip: set[int]) -> dict[int, dict]
     kept. The training loop's own evaluations keep no paths, so a run evaluated in the loop
     (the CPU path) needs this short extra rollout (about a minute on CPU; not in the summary's
     cost, and the scores come from the loop's evaluations alone)."""
-    todo = [i for i, cfg in enumerate(cfgs) if i not in skip and cfg.env.name == "ant_maze"]
+    todo = [i for i, cfg in enumerate(cfgs) if i not in skip and cfg.env_spec.has_maze]
     if not todo:
         return {}
     runs = [batch.load_run(cfgs[i].run_dir, [cfgs[i].train.steps]) for i in todo]

@@ -24,11 +24,12 @@ import dataclasses
 from typing import Any
 
 from mjx_edp.data import registry as data_registry
+from mjx_edp.envs.spec import env_names, env_spec
 
-LOCOMOTION_ENVS = ("hopper", "walker2d", "halfcheetah")
-LOCOMOTION_QUALITIES = ("medium", "medium-replay", "medium-expert")
+LOCOMOTION_ENVS = env_names("locomotion")
+LOCOMOTION_QUALITIES = ("medium", "medium-replay", "medium-expert")  # the paper's gym rows
 LOCOMOTION_DATASETS = tuple(f"{e}-{q}" for e in LOCOMOTION_ENVS for q in LOCOMOTION_QUALITIES)
-ANTMAZE_DATASETS = tuple(f"antmaze-{v}" for v in data_registry.ANTMAZE_VARIANTS)
+ANTMAZE_DATASETS = tuple(d for e in env_names("antmaze") for d in env_spec(e).datasets)
 
 LOCOMOTION_ALGOS = ("edp_td3", "edp_crr", "edp_iql", "td3bc", "diffusion_bc")
 ANTMAZE_ALGOS = ("edp_iql", "edp_td3", "edp_crr", "diffusion_bc")
@@ -67,7 +68,7 @@ class Cell:
 
     @property
     def family(self) -> str:
-        return "antmaze" if self.dataset.startswith("antmaze") else "locomotion"
+        return env_spec(self.env).family
 
     @property
     def env(self) -> str:

@@ -34,6 +34,7 @@ from mjx_edp.diffusion.samplers import METHODS as SAMPLING_METHODS
 from mjx_edp.diffusion.samplers import SPACINGS as SAMPLING_SPACINGS
 from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.envs.registry import ENV_NAMES
+from mjx_edp.envs.spec import EnvSpec, env_spec
 
 log = logging.getLogger(__name__)
 
@@ -172,15 +173,19 @@ class RunConfig:
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
     @property
+    def env_spec(self) -> EnvSpec:
+        return env_spec(self.env.name)
+
+    @property
     def family(self) -> str:
-        return "antmaze" if self.env.name == "ant_maze" else "locomotion"
+        return self.env_spec.family
 
     def resolve(self) -> RunConfig:
         """Fill the defaults that depend on other keys and validate; idempotent."""
         self.validate_basic()
         dataset = self.dataset
         if dataset is None and self.dataset_path is None:
-            dataset = "antmaze-umaze" if self.env.name == "ant_maze" else f"{self.env.name}-medium"
+            dataset = self.env_spec.default_dataset
         algo = self.algo
         if algo.name == "auto":
             algo = dataclasses.replace(algo, name=DEFAULT_AGENT[self.family])
@@ -286,9 +291,9 @@ class RunConfig:
     @property
     def maze(self) -> str | None:
         spec = data_registry.dataset_spec(self.dataset or "")
-        if self.env.name != "ant_maze":
+        if not self.env_spec.has_maze:
             return None
-        return spec.maze if spec and spec.maze else "umaze"
+        return spec.maze if spec and spec.maze else self.env_spec.config().maze  # umaze
 
     def identity(self) -> dict[str, Any]:
         """What must match for a run directory to be resumed by this config: everything but the

@@ -35,7 +35,6 @@ import jax
 import numpy as np
 
 from mjx_edp import parallel
-from mjx_edp.data import registry as data_registry
 from mjx_edp.eval.evaluator import make_evaluator, over_policies
 from mjx_edp.train import checkpoint as ck
 from mjx_edp.train import rundir, runinfo
@@ -102,7 +101,7 @@ def train_cells(
         )
     cfgs = [c.resolve() for c in cfgs]
     agent = build_agent(cfgs[0])
-    shapes = data_registry.ENVS[cfgs[0].env.name]
+    shapes = cfgs[0].env_spec
     obs_dim, act_dim = shapes.obs_dim, shapes.act_dim
     datasets, digests = [], []
     for i, c in enumerate(cfgs):  # fails before any file is touched

@@ -70,7 +70,7 @@ def build_env(cfg: RunConfig, backend: str | None = None):
     kw = {"backend": backend or cfg.eval.backend}
     if cfg.env.episode_length is not None:
         kw["episode_length"] = cfg.env.episode_length
-    if cfg.env.name == "ant_maze":
+    if cfg.env_spec.has_maze:  # the maze of the dataset (`RunConfig.maze`)
         kw["maze"] = cfg.maze
     try:
         return make_env(cfg.env.name, **kw)

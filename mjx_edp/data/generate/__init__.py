@@ -147,18 +147,22 @@ def quality_of(name: str) -> tuple[str, str]:
     spec = registry.dataset_spec(name)
     if spec is None:
         raise DatasetError(None, None, f"unknown dataset name {name!r}")
-    if spec.env == "ant_maze":
-        return spec.env, spec.name.removeprefix("antmaze-")
-    return spec.env, spec.name.removeprefix(f"{spec.env}-")
+    return spec.env, spec.name.removeprefix(f"{spec.env_spec.dataset_prefix}-")
 
 
 def default_size(name: str) -> int:
     env, quality = quality_of(name)
-    if env == "ant_maze":
+    if _maze_recipe(env):
         return DEFAULT_SIZES["antmaze"]
     if quality == "medium-replay":
         return MEDIUM_REPLAY_SIZES[env]
     return DEFAULT_SIZES[quality]
+
+
+def _maze_recipe(env: str) -> bool:
+    """Maze datasets are collected by the goal-reaching controller (`_antmaze`), the others by
+    the behaviour policies of their quality (`_locomotion`)."""
+    return registry.ENVS[env].has_maze
 
 
 def chunk_steps_for(n: int, num_envs: int) -> int:
@@ -177,7 +181,7 @@ def required_policies(name: str) -> list[tuple[Path, str]]:
     from mjx_edp.data.generate import policy
 
     env, quality = quality_of(name)
-    if env == "ant_maze":
+    if _maze_recipe(env):
         return [(policy.policy_path(CONTROLLER_STEM), train_controller_command())]
     cmd = train_behaviour_command(env)
     if quality == "random":
@@ -467,7 +471,7 @@ def generate_arrays(
     device = policy_device(backend)
     t0 = time.perf_counter()
     with jax.default_device(device):
-        if env_name == "ant_maze":
+        if _maze_recipe(env_name):
             data, prov = _antmaze(
                 spec.name, quality, n, seed, num_envs, backend, progress, overrides
             )

@@ -38,6 +38,7 @@ import numpy as np
 
 from mjx_edp.data import scores
 from mjx_edp.data.generate import budget, collector, policy, train_behaviour_command
+from mjx_edp.envs.spec import env_names
 
 MEDIUM_RANGE = (30.0, 65.0)
 
@@ -283,7 +284,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
 def parse(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m mjx_edp.data.generate.train_behaviour")
-    p.add_argument("env", choices=["hopper", "walker2d", "halfcheetah"])
+    p.add_argument("env", choices=list(env_names("locomotion")))
     p.add_argument("--steps", type=int, default=None, help="environment steps of SAC")
     p.add_argument("--out", default="mjx_edp/data/generate/policies")
     p.add_argument("--seed", type=int, default=0)
