@@ -174,14 +174,9 @@ def precompile(
         pid = _program_id(cfg, knobs, episodes, record_xy, backend, devices, states, keys)
         if pid not in _AHEAD:
             env = build_env(cfg, backend=backend)
-            _AHEAD[pid] = _compile(
-                env, act, sampling, episodes, states, keys, cfg, record_xy, devices
-            )[0]
+            mesh, (states, keys) = _placed(states, keys, episodes, devices)
+            _AHEAD[pid] = _compile(env, act, sampling, episodes, mesh, states, keys, cfg, record_xy)
     return time.perf_counter() - t
-
-
-def clear_precompiled() -> None:
-    _AHEAD.clear()
 
 
 def evaluate_runs(
@@ -233,9 +228,13 @@ def evaluate_runs(
     return results, timing
 
 
-def _compile(env, act, sampling, episodes, states, keys, cfg, record_xy, devices):
-    """(the compiled program, its mesh, the arguments placed on it)."""
+def _placed(states, keys: jax.Array, episodes: int, devices: int | None):
+    """(the mesh of this many policies x episodes, (states, keys) split over it)."""
     mesh = parallel.make_mesh(int(keys.shape[0]), episodes, devices=devices)
+    return mesh, parallel.shard((states, keys), mesh, parallel.SEEDS)
+
+
+def _compile(env, act, sampling, episodes, mesh, states, keys, cfg, record_xy):
     evaluate = make_evaluator(
         env,
         act,
@@ -246,8 +245,7 @@ def _compile(env, act, sampling, episodes, states, keys, cfg, record_xy, devices
         mesh=mesh,
         compact=cfg.eval.compact,
     )
-    states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
-    return over_policies(evaluate, mesh).lower(states, keys).compile(), mesh, (states, keys)
+    return over_policies(evaluate, mesh).lower(states, keys).compile()
 
 
 def run_program(
@@ -266,15 +264,9 @@ def run_program(
     with `cfg.eval`'s policy blocks and compaction, split over the devices: (per-episode
     outputs as host arrays, timing with compile and run apart). `compiled`: that program
     compiled ahead (`precompile`), so only the run is timed."""
+    mesh, (states, keys) = _placed(states, keys, episodes, devices)
     t = time.perf_counter()
-    if compiled is None:
-        fn, mesh, (states, keys) = _compile(
-            env, act, sampling, episodes, states, keys, cfg, record_xy, devices
-        )
-    else:
-        fn = compiled
-        mesh = parallel.make_mesh(int(keys.shape[0]), episodes, devices=devices)
-        states, keys = parallel.shard((states, keys), mesh, parallel.SEEDS)
+    fn = compiled or _compile(env, act, sampling, episodes, mesh, states, keys, cfg, record_xy)
     compile_s = time.perf_counter() - t
     t = time.perf_counter()
     out = jax.device_get(fn(states, keys))

@@ -587,10 +587,10 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
             train_cells(group, on_chunk=hook)
         except BaseException:
             if ahead is not None:
-                ahead.finish(wait=False)
+                ahead.stopped.set()  # a daemon: it ends with the process if mid-compile
             raise
         if ahead is not None:
-            ahead.finish(wait=True)
+            ahead.join()  # its programs are the evaluation's next
     deferred = _deferred_evaluation(cfgs, s.final_episodes, s.one_sample)
     trajectories = {i: d["trajectory"] for i, d in deferred.items() if "trajectory" in d}
     trajectories |= _last_trajectories(cfgs, skip=set(trajectories))
@@ -751,9 +751,9 @@ class _CompileAhead(threading.Thread):
 
     def _first_checkpoints(self) -> list[int] | None:
         while not self.stopped.is_set():
-            firsts = [ck.first_step(cfg.run_dir) for cfg in self.cfgs]
-            if all(x is not None for x in firsts):
-                return firsts
+            saved = [ck.saved_steps(cfg.run_dir) for cfg in self.cfgs]
+            if all(saved):
+                return [steps[0] for steps in saved]
             self.stopped.wait(1.0)
         return None
 
@@ -766,11 +766,13 @@ class _CompileAhead(threading.Thread):
             todo, _ = _deferred_todo(cfgs)
             record_xy = cfgs[0].env_spec.has_maze
             backend = cfgs[0].eval.backend
-            plan = _programs_of_plan(cfgs, todo, self.final_episodes, record_xy)
-            for n, part, xy, sampled in plan:
+            first = {i: batch.load_run(cfgs[i].run_dir, [firsts[i]]) for i, _ in todo}
+            for n, part, xy, sampled in _programs_of_plan(
+                cfgs, todo, self.final_episodes, record_xy
+            ):
                 if self.stopped.is_set():
                     return
-                runs = [_standing_in(cfgs[i].run_dir, firsts[i], xs) for i, xs in part]
+                runs = [_standing_in(first[i], xs) for i, xs in part]
                 self.seconds += batch.precompile(runs, n, None, backend, record_xy=xy)
                 if self.one_sample and sampled:
                     ones = [batch.with_sampling(runs[k], ONE_SAMPLE) for k in sampled]
@@ -780,20 +782,14 @@ class _CompileAhead(threading.Thread):
         except Exception as e:  # noqa: BLE001 - the evaluation compiles by itself then
             log.warning("compiling the evaluation ahead failed (%s); it compiles later", e)
 
-    def finish(self, wait: bool) -> None:
-        if not wait:
-            self.stopped.set()
-        self.join(timeout=None if wait else 0.0)
 
-
-def _standing_in(run_dir: str, first: int, steps: list[int]) -> batch.RunCheckpoints:
+def _standing_in(first: batch.RunCheckpoints, steps: list[int]) -> batch.RunCheckpoints:
     """A run's first checkpoint repeated once per step of `steps`: the shapes of those steps."""
     import jax
     import jax.numpy as jnp
 
-    run = batch.load_run(run_dir, [first])
-    states = jax.tree.map(lambda x: jnp.repeat(x, len(steps), axis=0), run.states)
-    return dataclasses.replace(run, steps=list(steps), states=states)
+    states = jax.tree.map(lambda x: jnp.repeat(x, len(steps), axis=0), first.states)
+    return dataclasses.replace(first, steps=list(steps), states=states)
 
 
 def _deferred_evaluation(

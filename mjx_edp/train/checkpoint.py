@@ -85,27 +85,21 @@ class Checkpointer:
         self._mngr.close()
 
 
+def saved_steps(run_dir: str | os.PathLike) -> list[int]:
+    """The run's complete checkpoint steps, ascending, read without creating anything."""
+    if not checkpoint_dir(run_dir).is_dir():
+        return []
+    mngr = Checkpointer(run_dir, read_only=True)
+    try:
+        return mngr.steps()
+    finally:
+        mngr.close()
+
+
 def latest_step(run_dir: str | os.PathLike) -> int | None:
-    """The run's latest complete checkpoint step (None: none), read without creating anything."""
-    if not checkpoint_dir(run_dir).is_dir():
-        return None
-    mngr = Checkpointer(run_dir, read_only=True)
-    try:
-        return mngr.latest_step()
-    finally:
-        mngr.close()
-
-
-def first_step(run_dir: str | os.PathLike) -> int | None:
-    """The run's first complete checkpoint step (None: none), read without creating anything."""
-    if not checkpoint_dir(run_dir).is_dir():
-        return None
-    mngr = Checkpointer(run_dir, read_only=True)
-    try:
-        steps = mngr.steps()
-        return steps[0] if steps else None
-    finally:
-        mngr.close()
+    """The run's latest complete checkpoint step (None: none)."""
+    steps = saved_steps(run_dir)
+    return steps[-1] if steps else None
 
 
 def abstract_state(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int) -> TrainState:
