@@ -57,8 +57,8 @@ def worker(args) -> dict:
     import jax
 
     from mjx_edp.eval import batch
-    from mjx_edp.train.config import AlgoSection, EnvSection, EvalSection, RunConfig
-    from mjx_edp.train.setup import build_agent, build_env
+    from mjx_edp.run.config import AlgoSection, EnvSection, EvalSection, RunConfig
+    from mjx_edp.run.setup import build_agent, build_env
 
     if args.worker == "cache_no_clear":
         jax.clear_caches = lambda: None  # the behaviour before evaluate_runs cleared them
@@ -139,7 +139,7 @@ def main(argv=None) -> dict:
         return sum(p["compile_s"] for p in ways[way]["programs"][1:])
 
     ratio = later("no_cache") / max(later("cache"), 1e-9)
-    from mjx_edp.train import runinfo  # imports jax: after the flags are set
+    from mjx_edp.run import runinfo  # imports jax: after the flags are set
 
     result = {
         **runinfo.provenance(__file__, argv),

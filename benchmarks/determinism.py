@@ -123,7 +123,7 @@ def main(argv=None) -> dict:
         return {}
     default, det = run_mode(args, False), run_mode(args, True)
     print(f"device: {default['device']}; {args.envs_per_call} episodes per call")
-    from mjx_edp.train import runinfo  # imports jax: after the flags are set
+    from mjx_edp.run import runinfo  # imports jax: after the flags are set
 
     result = {
         **runinfo.provenance(__file__, argv),

@@ -130,7 +130,7 @@ def main(argv=None):
         multi = nbatch * nstep / env.n_frames / (time.perf_counter() - t0)
         return single, multi, nthread
 
-    from mjx_edp.train import runinfo  # imports jax: after the flags are set
+    from mjx_edp.run import runinfo  # imports jax: after the flags are set
 
     results = {
         **runinfo.provenance(__file__, argv),

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_edp.train import runinfo
+from mjx_edp.run import runinfo
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 

@@ -24,7 +24,7 @@ import time
 import jax
 import numpy as np
 
-from mjx_edp.train import runinfo
+from mjx_edp.run import runinfo
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
@@ -59,7 +59,7 @@ def parse_args(argv=None):
 
 def policy(args, obs_dim, act_dim):
     if args.run:
-        from mjx_edp.train.checkpoint import load_policy
+        from mjx_edp.run.checkpoint import load_policy
 
         pol = load_policy(args.run)
         return pol.agent, pol.seed_state(0), pol.config.env.name

@@ -100,7 +100,7 @@ def main(argv=None) -> int:
     p.add_argument("--baseline-transitions", type=int, default=200_000)
     p.add_argument("--out", default=None, help="write the results as JSON here (after each case)")
     args = p.parse_args(argv)
-    from mjx_edp.train import runinfo  # imports jax: after the flags are set
+    from mjx_edp.run import runinfo  # imports jax: after the flags are set
 
     summary = {
         **runinfo.provenance(__file__, argv),

@@ -31,15 +31,15 @@ import time
 import jax
 import numpy as np
 
-from mjx_edp.train import runinfo
+from mjx_edp.run import runinfo
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from mjx_edp.data import dataset as ds  # noqa: E402
 from mjx_edp.data.dataset import Transitions  # noqa: E402
+from mjx_edp.run.config import AlgoSection, RunConfig, TrainSection  # noqa: E402
+from mjx_edp.run.setup import build_agent  # noqa: E402
 from mjx_edp.train import group  # noqa: E402
-from mjx_edp.train.config import AlgoSection, RunConfig, TrainSection  # noqa: E402
-from mjx_edp.train.setup import build_agent  # noqa: E402
 
 OBS, ACT = 11, 3  # hopper
 SIZES = (1_000_000, 400_000, 2_000_000)  # D4RL hopper medium, medium-replay, medium-expert

@@ -64,8 +64,9 @@ def main(argv=None):
     from mjx_edp.data.dataset import Transitions
     from mjx_edp.envs import make
     from mjx_edp.eval.evaluator import make_evaluator, over_policies
-    from mjx_edp.train.config import RunConfig, TrainSection
-    from mjx_edp.train.program import make_train, state_sharding
+    from mjx_edp.run.config import RunConfig, TrainSection
+    from mjx_edp.run.state import state_sharding
+    from mjx_edp.train.program import make_train
 
     devs = jax.devices()
     on_cpu = devs[0].platform == "cpu"
@@ -80,7 +81,7 @@ def main(argv=None):
     horizon = args.horizon or (5 if on_cpu else 100)
     backend = args.backend if args.backend != "auto" else ("c" if on_cpu else "mjx")
     block = 25 if on_cpu else None  # the evaluator's CPU policy blocks (eval.policy_block)
-    from mjx_edp.train import runinfo  # imports jax: after the flags are set
+    from mjx_edp.run import runinfo  # imports jax: after the flags are set
 
     report = {
         **runinfo.provenance(__file__, argv),

@@ -29,8 +29,8 @@ import numpy as np
 from mjx_edp.envs import mazes
 from mjx_edp.envs.ant_maze import upside_down
 from mjx_edp.eval import batch
-from mjx_edp.train.config import ConfigError
-from mjx_edp.train.setup import build_agent, build_env, eval_sampling
+from mjx_edp.run.config import ConfigError
+from mjx_edp.run.setup import build_agent, build_env, eval_sampling
 
 NEAR = 1.0  # metres from the relabel goal that count as "got there"
 

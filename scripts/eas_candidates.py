@@ -22,7 +22,7 @@ import numpy as np
 from mjx_edp.agents import edp
 from mjx_edp.data import registry
 from mjx_edp.eval import batch
-from mjx_edp.train.setup import build_agent, eval_sampling
+from mjx_edp.run.setup import build_agent, eval_sampling
 
 
 def main(argv=None) -> int:

@@ -33,8 +33,8 @@ import numpy as np
 
 from mjx_edp.eval import __main__ as eval_cli
 from mjx_edp.eval import batch
-from mjx_edp.train.checkpoint import CheckpointError
-from mjx_edp.train.config import ConfigError
+from mjx_edp.run.checkpoint import CheckpointError
+from mjx_edp.run.config import ConfigError
 
 VARIANTS = {
     "eas": {},

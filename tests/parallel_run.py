@@ -63,7 +63,7 @@ def run(out: Path, dataset: str, devices: int | None, distributed: dict) -> None
     from test_train_support import tiny_config, without_timing, write_tiny_dataset
 
     from mjx_edp import parallel
-    from mjx_edp.train.config import ParallelSection
+    from mjx_edp.run.config import ParallelSection
 
     cfg = tiny_config(
         dataset,
@@ -81,9 +81,9 @@ def run(out: Path, dataset: str, devices: int | None, distributed: dict) -> None
     import numpy as np
 
     from mjx_edp.eval import batch
-    from mjx_edp.train import checkpoint as ck
+    from mjx_edp.run import checkpoint as ck
+    from mjx_edp.run.sinks import read_metrics
     from mjx_edp.train.loop import train
-    from mjx_edp.train.sinks import read_metrics
 
     if jax.process_index() == 0 and not Path(dataset).exists():
         write_tiny_dataset(dataset)

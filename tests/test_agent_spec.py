@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from mjx_edp.agents import AGENT_NAMES, config, edp, make_agent, td3bc
+from mjx_edp.agents import agent_names, config, edp, make_agent, td3bc
 from mjx_edp.agents.registry import DEFAULT_AGENT, agent_spec
 from mjx_edp.agents.spec import register
 from mjx_edp.diffusion.samplers import SamplingConfig
@@ -16,18 +16,18 @@ CONF = Path(__file__).resolve().parents[1] / "mjx_edp" / "conf" / "algo"
 
 
 def test_every_agent_is_registered_once_with_its_cli_choice():
-    assert AGENT_NAMES == (
+    assert agent_names() == (
         "edp_td3", "edp_crr", "edp_iql", "diffusion_bc", "diffusion_ql", "td3bc",
     )  # fmt: skip
-    for name in AGENT_NAMES:
+    for name in agent_names():
         assert (CONF / f"{name}.yaml").read_text().strip() == f"name: {name}"
     with pytest.raises(ValueError, match="twice"):
         register("td3bc")
-    assert set(DEFAULT_AGENT.values()) <= set(AGENT_NAMES)
+    assert set(DEFAULT_AGENT.values()) <= set(agent_names())
 
 
 @pytest.mark.parametrize("family", config.FAMILIES)
-@pytest.mark.parametrize("name", AGENT_NAMES)
+@pytest.mark.parametrize("name", agent_names())
 def test_make_agent_is_the_spec_with_its_preset(name, family):
     spec, agent = agent_spec(name), make_agent(name, family=family)
     assert agent.config == spec.presets[family]() and type(agent.config) is spec.config_class
@@ -44,7 +44,7 @@ def test_evaluation_samplers_and_grouping_per_agent():
     )
     assert agent_spec("td3bc").eval_sampling is None
     # eta traced wherever the update is EDP's (Diffusion-QL's is too)
-    for name in AGENT_NAMES:
+    for name in agent_names():
         spec = agent_spec(name)
         assert spec.traced_eta == (spec.update is edp.update)
         assert spec.eta_metrics == (edp.IMPROVEMENT_METRICS if spec.traced_eta else ())

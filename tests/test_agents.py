@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_edp.agents import AGENT_NAMES, config, edp, make_agent, run_updates, td3bc
+from mjx_edp.agents import agent_names, config, edp, make_agent, run_updates, td3bc
 from mjx_edp.agents.updates import transform_reward
 from mjx_edp.data.dataset import Transitions
 from mjx_edp.diffusion.samplers import SamplingConfig
@@ -147,7 +147,7 @@ def tiny(name, **kw):
     return make_agent(name, hidden=(32, 32), **kw)
 
 
-@pytest.mark.parametrize("name", AGENT_NAMES)
+@pytest.mark.parametrize("name", agent_names())
 def test_update_composes_under_scan_and_vmap(name):
     data = bandit(512)
     agent = tiny(name)

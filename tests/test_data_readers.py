@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 import pytest
 
-from mjx_edp.data import d4rl, minari, registry, scores
+from mjx_edp.data import catalog, d4rl, minari, registry, scores
 from mjx_edp.data.__main__ import info
 from mjx_edp.data.errors import DatasetError
 
@@ -223,12 +223,12 @@ def test_minari_antmaze_dict_observations(tmp_path):
 
 
 def test_names_and_locations_from_env_vars(tmp_path, monkeypatch):
-    spec = registry.dataset_spec("hopper_medium_replay-v2")
+    spec = catalog.dataset_spec("hopper_medium_replay-v2")
     assert spec.name == "hopper-medium-replay" and spec.env == "hopper"
     assert spec.d4rl_files[0] == "hopper_medium_replay-v2.hdf5"
-    assert registry.dataset_spec("antmaze-large-diverse").maze == "large"
-    assert (registry.ENVS["ant_maze"].obs_dim, registry.ENVS["walker2d"].act_dim) == (29, 6)
-    assert len(registry.DATASETS) == 21
+    assert catalog.dataset_spec("antmaze-large-diverse").maze == "large"
+    assert (catalog.ENVS["ant_maze"].obs_dim, catalog.ENVS["walker2d"].act_dim) == (29, 6)
+    assert len(catalog.datasets()) == 21
 
     d4rl_dir, minari_dir, cache = (tmp_path / s for s in ("D4", "MI", "CA"))
     for var, d in zip(ENV_VARS, (d4rl_dir, minari_dir, cache), strict=True):
@@ -249,7 +249,7 @@ def test_names_and_locations_from_env_vars(tmp_path, monkeypatch):
     assert (got.path.name, got.source, got.format) == ("medium-v1", "minari", "minari")
 
     arrays = episodes_arrays([5], ["timeout"], obs_dim=29, act_dim=8)
-    d4rl.write_d4rl_hdf5(registry.cache_path("antmaze-umaze"), arrays, {"env": "ant_maze"})
+    d4rl.write_d4rl_hdf5(catalog.cache_path("antmaze-umaze"), arrays, {"env": "ant_maze"})
     got = registry.locate("antmaze-umaze")
     assert (got.path, got.source) == (cache / "antmaze-umaze.hdf5", "generated")
 
@@ -368,8 +368,8 @@ def test_episode_returns_and_return_range_scale():
     with pytest.raises(ValueError, match="return_range"):
         reward_scale(t, "zscore")
     from mjx_edp.agents.config import edp_preset
-    from mjx_edp.train.config import RunConfig
-    from mjx_edp.train.setup import scale_rewards
+    from mjx_edp.run.config import RunConfig
+    from mjx_edp.run.setup import scale_rewards
 
     cfg = RunConfig()
     assert scale_rewards(t, edp_preset("iql", reward_normalization="none"), cfg) is t

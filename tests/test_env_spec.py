@@ -9,11 +9,11 @@ import jax
 import pytest
 
 from mjx_edp import envs
-from mjx_edp.data import registry, scores
+from mjx_edp.data import catalog, registry, scores
 from mjx_edp.envs.spec import FAMILIES, SPECS, env_names, env_spec
 from mjx_edp.eval.gym_check import GYM_IDS
 from mjx_edp.experiments import tables
-from mjx_edp.train.config import RunConfig
+from mjx_edp.run.config import RunConfig
 
 # The constants the specs replaced, as they were.
 REF_SCORES = {
@@ -35,8 +35,8 @@ VARIANTS = (
 
 
 def test_registered_envs_and_families():
-    assert envs.ENV_NAMES == ("hopper", "walker2d", "halfcheetah", "ant_maze")
-    assert envs.LOCOMOTION == ("hopper", "walker2d", "halfcheetah") == env_names("locomotion")
+    assert env_names() == ("hopper", "walker2d", "halfcheetah", "ant_maze")
+    assert env_names("locomotion") == ("hopper", "walker2d", "halfcheetah")
     assert env_names("antmaze") == ("ant_maze",)
     assert FAMILIES == ("locomotion", "antmaze")
     assert {n: s.family for n, s in SPECS.items()} == {
@@ -84,9 +84,9 @@ def test_dataset_names_and_specs_unchanged():
             expected[name] = (env, None, files, f"mujoco/{env}/{q}")
     for v in VARIANTS:
         name = f"antmaze-{v}"
-        files = (registry._ANTMAZE_D4RL_FILE[v], f"{name}-v2.hdf5", f"{name}.hdf5")
+        files = (catalog._ANTMAZE_D4RL_FILE[v], f"{name}-v2.hdf5", f"{name}.hdf5")
         expected[name] = ("ant_maze", v.split("-")[0], files, f"D4RL/antmaze/{v}")
-    got = {n: (s.env, s.maze, s.d4rl_files, s.minari_id) for n, s in registry.DATASETS.items()}
+    got = {n: (s.env, s.maze, s.d4rl_files, s.minari_id) for n, s in catalog.datasets().items()}
     assert list(got) == list(expected) and got == expected
     for name, spec in SPECS.items():
         assert spec.datasets == tuple(d for d, e in expected.items() if e[0] == name)
@@ -102,9 +102,9 @@ def test_dataset_names_and_specs_unchanged():
 
 
 def test_derived_views():
-    assert list(registry.ENVS) == list(SHAPES)
+    assert list(catalog.ENVS) == list(SHAPES)
     for name, (obs, act) in SHAPES.items():
-        e = registry.ENVS[name]
+        e = catalog.ENVS[name]
         assert (e.name, e.obs_dim, e.act_dim) == (name, obs, act)
         assert e.terminals_end_episodes == (name != "ant_maze")
     assert GYM_IDS == {
@@ -119,23 +119,15 @@ def test_derived_views():
     assert RunConfig.from_dict({"env": {"name": "hopper"}}).maze is None
 
 
-# Modules that read `EnvSpec` fields instead of comparing env names; they must not go back.
+# No module compares an env name to a literal: it reads an `EnvSpec` field instead.
 ROOT = Path(__file__).resolve().parents[1] / "mjx_edp"
-CONVERTED = (
-    "train/config.py",
-    "train/setup.py",
-    "train/loop.py",
-    "eval/__main__.py",
-    "eval/gym_check.py",
-    "data/registry.py",
-    "data/scores.py",
-    "data/__main__.py",
-    "data/generate/__init__.py",
-    "data/generate/train_behaviour.py",
-    "experiments/__main__.py",
-    "experiments/runner.py",
-    "experiments/figures.py",
-    "experiments/tables.py",
+# Every module outside envs/ but the agents' presets, which are keyed by Table 3's hyper-parameter
+# family ("locomotion" / "antmaze"), not by env.
+CONVERTED = tuple(
+    str(p.relative_to(ROOT))
+    for p in sorted(ROOT.rglob("*.py"))
+    if p.relative_to(ROOT).parts[0] != "envs"
+    and p.relative_to(ROOT).as_posix() != "agents/config.py"
 )
 # ... and those that held per-env tables now derived from the specs: no env-name literal at all.
 NO_ENV_LITERALS = (

@@ -22,9 +22,9 @@ from mjx_edp.envs.base import State
 from mjx_edp.eval import __main__ as eval_cli
 from mjx_edp.eval import batch
 from mjx_edp.eval.evaluator import make_evaluator
-from mjx_edp.train.config import ConfigError
+from mjx_edp.run.config import ConfigError
+from mjx_edp.run.sinks import read_metrics
 from mjx_edp.train.loop import train
-from mjx_edp.train.sinks import read_metrics
 
 
 @struct.dataclass

@@ -26,8 +26,8 @@ from mjx_edp.experiments import paper, report, runner, tables, variants
 from mjx_edp.experiments import summary as sm
 from mjx_edp.experiments.__main__ import main
 from mjx_edp.experiments.tables import Cell, PlanError
-from mjx_edp.train.setup import build_agent, eval_sampling
-from mjx_edp.train.sinks import read_metrics
+from mjx_edp.run.setup import build_agent, eval_sampling
+from mjx_edp.run.sinks import read_metrics
 
 CONF_ALGOS = {p.stem for p in (Path(tables.__file__).parents[1] / "conf" / "algo").glob("*.yaml")}
 

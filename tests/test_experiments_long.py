@@ -68,7 +68,7 @@ def test_accelerator_evaluations_are_not_split_into_blocks(monkeypatch):
     import jax
 
     from mjx_edp.eval.evaluator import stage_sizes
-    from mjx_edp.train.config import RunConfig
+    from mjx_edp.run.config import RunConfig
 
     cfg = runner.train_config(
         tables.select("locomotion", ["hopper-medium", "edp_td3"])[0],

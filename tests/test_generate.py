@@ -13,7 +13,7 @@ import pytest
 
 import mjx_edp.data.generate as gen  # noqa: I001
 from mjx_edp import envs
-from mjx_edp.data import registry
+from mjx_edp.data import catalog, registry
 from mjx_edp.data import scores as scores_mod
 from mjx_edp.data.errors import DatasetError
 from mjx_edp.data.generate import antmaze, collector, policy
@@ -129,7 +129,7 @@ def test_random_dataset_end_to_end(tmp_path, monkeypatch, caplog):
     with caplog.at_level("WARNING"):
         tr = registry.load_transitions("hopper-random")  # generates on first use
     assert "generating it now" in caplog.text
-    assert registry.cache_path("hopper-random").exists()
+    assert catalog.cache_path("hopper-random").exists()
     assert tr.obs.shape == (2000, 11) and tr.action.shape == (2000, 3)
     loaded = registry.load_flat("hopper-random")
     meta = loaded.data.metadata

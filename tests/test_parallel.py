@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from mjx_edp.parallel import largest_divisor, make_mesh
-from mjx_edp.train.config import ConfigError, ParallelSection, RunConfig
+from mjx_edp.run.config import ConfigError, ParallelSection, RunConfig
 
 SCRIPT = Path(__file__).with_name("parallel_run.py")
 

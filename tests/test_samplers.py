@@ -293,8 +293,8 @@ def test_spacing_and_t_end_are_config_keys_of_every_cli():
     from mjx_edp.conf import register_base
     from mjx_edp.eval import __main__ as eval_cli
     from mjx_edp.experiments import runner, tables
-    from mjx_edp.train.config import ConfigError, RunConfig
-    from mjx_edp.train.setup import build_agent, eval_sampling
+    from mjx_edp.run.config import ConfigError, RunConfig
+    from mjx_edp.run.setup import build_agent, eval_sampling
 
     # Defaults: today's sampler, unchanged.
     default = RunConfig().resolve()
@@ -350,7 +350,7 @@ def test_a_stored_config_keeps_the_sampler_it_ran_with():
     """A config.json or summary written before `sampling.spacing` / `t_end` were keys loads with
     the steps it was sampled with (time-uniform to 1e-3), not with today's defaults; one that
     names them keeps its own."""
-    from mjx_edp.train.config import RunConfig
+    from mjx_edp.run.config import RunConfig
 
     old = RunConfig().to_dict()
     del old["sampling"]["spacing"], old["sampling"]["t_end"]

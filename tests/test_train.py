@@ -15,10 +15,10 @@ import pytest
 from test_train_support import tiny_config, without_timing, write_tiny_dataset
 
 from mjx_edp.data.errors import DatasetError
-from mjx_edp.train import checkpoint as ck
-from mjx_edp.train.config import ConfigError, RunConfig
+from mjx_edp.run import checkpoint as ck
+from mjx_edp.run.config import ConfigError, RunConfig
+from mjx_edp.run.sinks import read_metrics
 from mjx_edp.train.loop import TrainingDiverged, train
-from mjx_edp.train.sinks import read_metrics
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +127,7 @@ def test_extend_finished_run_and_refuse_other_config(full_run, tmp_path, caplog)
         train(tiny_config(cfg.dataset_path, tmp_path / "other"))
     # train.steps may grow: the finished run continues from its last checkpoint.
     longer = tiny_config(cfg.dataset_path, copy, train=dict(steps=50))
-    with caplog.at_level(logging.INFO, logger="mjx_edp.train.setup"):
+    with caplog.at_level(logging.INFO, logger="mjx_edp.run.setup"):
         train(longer)
     assert [r["step"] for r in read_metrics(copy)] == [10, 20, 30, 40, 50]
     # the IQL locomotion preset's reward normalization reached the training data
@@ -148,7 +148,7 @@ def test_resume_refuses_other_data(full_run, tmp_path):
     from mjx_edp.data.d4rl import qlearning_transitions
     from mjx_edp.data.dataset import prepare_for_training
     from mjx_edp.data.registry import load_flat
-    from mjx_edp.train.setup import data_digest
+    from mjx_edp.run.setup import data_digest
 
     cfg, run_dir = full_run
     data = prepare_for_training(qlearning_transitions(load_flat(cfg.dataset_path).data))
@@ -187,7 +187,7 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):
 
 
 def test_new_runs_get_new_directories(dataset, tmp_path):
-    from mjx_edp.train import rundir
+    from mjx_edp.run import rundir
 
     cfg = tiny_config(dataset, None, runs_root=str(tmp_path)).resolve()
     first, resuming = rundir.choose(cfg)
@@ -200,9 +200,9 @@ def test_new_runs_get_new_directories(dataset, tmp_path):
 def test_resume_refuses_changed_agent_preset(dataset, tmp_path):
     """A run records its agent's resolved hyper-parameters; if the preset gave other values
     since (a new default), resuming it is refused with the difference named."""
-    from mjx_edp.train import rundir
+    from mjx_edp.run import rundir
+    from mjx_edp.run.setup import agent_record
     from mjx_edp.train.record import RunRecord
-    from mjx_edp.train.setup import agent_record
 
     cfg = tiny_config(dataset, tmp_path / "run").resolve()
     agent = agent_record(cfg)

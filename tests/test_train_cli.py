@@ -94,7 +94,7 @@ def test_cli_sigkill_then_same_command_resumes_to_equal_metrics(dataset, tmp_pat
 
     from test_train_support import without_timing
 
-    from mjx_edp.train.sinks import read_metrics
+    from mjx_edp.run.sinks import read_metrics
 
     args = [*TINY, f"dataset_path={dataset}", "train.steps=1000", "eval.every=40"]
     ref = _run([*args, "run_dir=ref"], tmp_path)

@@ -16,11 +16,11 @@ import pytest
 from test_train_support import tiny_config, without_timing, write_tiny_dataset
 
 from mjx_edp.data.dataset import Transitions, sample_batch
-from mjx_edp.train import checkpoint as ck
+from mjx_edp.run import checkpoint as ck
+from mjx_edp.run.config import ConfigError
+from mjx_edp.run.sinks import read_metrics
 from mjx_edp.train import group
-from mjx_edp.train.config import ConfigError
 from mjx_edp.train.loop import train, train_cells
-from mjx_edp.train.sinks import read_metrics
 
 
 class _Kill(Exception):
@@ -192,13 +192,13 @@ def test_edp_td3_and_diffusion_bc_share_one_program_run_for_run(tmp_path):
     """Each cell's chunks in the shared program equal its solo program's, diffusion BC's too
     (whose solo program skips the improvement term), and it logs what its solo run logs."""
     from mjx_edp.agents import edp
-    from mjx_edp.data import registry as data_registry
-    from mjx_edp.train import setup
+    from mjx_edp.data import catalog
+    from mjx_edp.run import setup
     from mjx_edp.train.program import make_train
 
     data, cfgs = _td3_and_bc(tmp_path)
     layout = group.Layout(tuple(cfgs))
-    shapes = data_registry.ENVS["hopper"]
+    shapes = catalog.ENVS["hopper"]
     dims = (shapes.obs_dim, shapes.act_dim)
     sets = [setup.load_dataset(c, *dims)[0] for c in cfgs]
     stats = [setup.obs_stats(t) for t in sets]

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_edp.data.d4rl import write_d4rl_hdf5
-from mjx_edp.train.config import (
+from mjx_edp.run.config import (
     AlgoSection,
     EnvSection,
     EvalSection,

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mjx_edp.train.config import EvalSection, RunConfig, TrainSection, fitting_chunk
+from mjx_edp.run.config import EvalSection, RunConfig, TrainSection, fitting_chunk
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -90,7 +90,7 @@ def test_fitting_chunk_keeps_a_chunk_that_divides_and_matches_brute_force():
 
 
 def test_non_positive_chunk_is_still_an_error():
-    from mjx_edp.train.config import ConfigError
+    from mjx_edp.run.config import ConfigError
 
     with pytest.raises(ConfigError, match="train.chunk=0: must be a positive integer"):
         _config(chunk=0).resolve()

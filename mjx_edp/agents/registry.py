@@ -6,7 +6,7 @@ state, metrics = jax.jit(agent.update)(state, batch, key)
 action = agent.act(state, obs, key, agent.eval_sampling)
 
 Each agent module registers its agents (`spec.register`); importing the modules here fills the
-registry, so `AGENT_NAMES` lists them in registration order. `agent_spec(name)` is the rest of what
+registry, so `agent_names()` lists them in registration order. `agent_spec(name)` is the rest of what
 the training code needs to know of an agent (`spec.AgentSpec`).
 """
 
@@ -17,10 +17,9 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 from mjx_edp.agents import diffusion_ql, edp, td3bc  # noqa: F401  (they register their agents)
-from mjx_edp.agents.spec import SPECS, AgentSpec
+from mjx_edp.agents.spec import SPECS, AgentSpec, agent_names
 from mjx_edp.diffusion.samplers import SamplingConfig
 
-AGENT_NAMES = tuple(SPECS)
 # `algo.name=auto`: the paper's choice per task family.
 DEFAULT_AGENT = {"locomotion": "edp_td3", "antmaze": "edp_iql"}
 
@@ -36,7 +35,7 @@ class Agent(NamedTuple):
 
 def agent_spec(name: str) -> AgentSpec:
     if name not in SPECS:
-        raise KeyError(f"unknown agent {name!r}; choose from {AGENT_NAMES}")
+        raise KeyError(f"unknown agent {name!r}; choose from {agent_names()}")
     return SPECS[name]
 
 

@@ -57,6 +57,12 @@ def register(name: str, **fields) -> AgentSpec:
     return spec
 
 
+def agent_names() -> tuple[str, ...]:
+    """Registered agent names in registration order (read at each call: an agent a user's module
+    registers later is a valid `algo.name` everywhere)."""
+    return tuple(SPECS)
+
+
 def per_family(preset: Callable, *args) -> dict[str, Callable]:
     """`{family: preset(*args, family, **overrides)}` for every task family."""
     return {f: functools.partial(preset, *args, f) for f in FAMILIES}

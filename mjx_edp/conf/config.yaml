@@ -1,5 +1,5 @@
 # python -m mjx_edp.train env=hopper algo=edp_td3 train.steps=20000 seed=0 num_seeds=2
-# The defaults themselves are RunConfig's (mjx_edp/train/config.py); this file only selects.
+# The defaults themselves are RunConfig's (mjx_edp/run/config.py); this file only selects.
 defaults:
   - base
   - env: hopper

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from mjx_edp.data import registry, scores
+from mjx_edp.data import catalog, registry, scores
 from mjx_edp.data.d4rl import TIMEOUT_MODES, qlearning_rows
 from mjx_edp.data.errors import DatasetError
 
@@ -33,7 +33,7 @@ def info(path_or_name: str, timeouts: str = "auto") -> dict[str, Any]:
     if data.episode_ends is not None:
         ends = data.episode_ends
     else:
-        ends_by_terminal = registry.ENVS[env].terminals_end_episodes if env else True
+        ends_by_terminal = catalog.ENVS[env].terminals_end_episodes if env else True
         ends = scores.episode_ends(data.terminals, data.timeouts, ends_by_terminal)
     returns, lengths, tail = scores.episode_returns(data.rewards, ends)
     out: dict[str, Any] = {
@@ -63,7 +63,7 @@ def info(path_or_name: str, timeouts: str = "auto") -> dict[str, Any]:
     else:
         data.notes.append("no complete episode (no row ends an episode): no returns or score")
     if env and returns.size:
-        if registry.ENVS[env].goal_conditioned:  # returns are 0/1: the score is the success rate
+        if catalog.ENVS[env].goal_conditioned:  # returns are 0/1: the score is the success rate
             rate = float(scores.success(returns).mean())
             out["success_rate"] = rate
             out["normalized_score"] = float(scores.normalized_score(env, rate))
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         "--jsonl", action="store_true", help="print the summary on one line (for scripts)"
     )
     p_gen = sub.add_parser("generate", help="generate a D4RL-style dataset in MJX into the cache")
-    p_gen.add_argument("name", choices=list(registry.DATASETS), metavar="NAME")
+    p_gen.add_argument("name", choices=list(catalog.datasets()), metavar="NAME")
     p_gen.add_argument("--transitions", type=int, default=None, help="fewer than D4RL's size")
     p_gen.add_argument("--seed", type=int, default=None)
     p_gen.add_argument("--num-envs", type=int, default=None, help="parallel envs (lanes)")

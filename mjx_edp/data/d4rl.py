@@ -26,7 +26,6 @@ Every row removed is counted in `notes`; nothing is dropped silently.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import os
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -37,6 +36,7 @@ import numpy as np
 
 from mjx_edp.data import validate
 from mjx_edp.data.errors import DatasetError
+from mjx_edp.data.flat import FlatDataset
 
 REQUIRED_KEYS = ("observations", "actions", "rewards", "terminals", "timeouts")
 INFO_KEYS = ("infos/qpos", "infos/qvel", "infos/goal")
@@ -44,41 +44,6 @@ TIMEOUT_MODES = ("auto", "drop", "keep")
 FORMAT_TAG = "mjx_edp-d4rl-v1"  # written to metadata/format by `write_d4rl_hdf5`
 
 _FIX_REGENERATE = "re-download or regenerate the file (`python -m mjx_edp.data generate NAME`)"
-
-
-@dataclasses.dataclass
-class FlatDataset:
-    """A dataset in D4RL's flat layout, as stored (numpy; flags are bool).
-
-    `episode_ends` is set by readers that know the episode boundaries exactly (Minari's groups);
-    for D4RL files it is None and boundaries come from the flags (`scores.split_episodes`).
-    `notes` records every conversion a reader or `qlearning_transitions` made.
-    """
-
-    path: str
-    format: str  # "d4rl" or "minari"
-    observations: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    terminals: np.ndarray
-    timeouts: np.ndarray
-    next_observations: np.ndarray | None = None
-    infos: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
-    metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
-    episode_ends: np.ndarray | None = None
-    notes: list[str] = dataclasses.field(default_factory=list)
-
-    @property
-    def size(self) -> int:
-        return int(self.observations.shape[0])
-
-    @property
-    def obs_dim(self) -> int:
-        return int(self.observations.shape[1])
-
-    @property
-    def act_dim(self) -> int:
-        return int(self.actions.shape[1])
 
 
 # --------------------------------------------------------------------------- HDF5 access

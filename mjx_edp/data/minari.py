@@ -28,8 +28,10 @@ import h5py
 import numpy as np
 
 from mjx_edp.data import validate
-from mjx_edp.data.d4rl import FlatDataset, open_hdf5, read_array
+from mjx_edp.data.d4rl import open_hdf5, read_array
 from mjx_edp.data.errors import DatasetError
+from mjx_edp.data.flat import FlatDataset
+from mjx_edp.envs.spec import SPECS
 
 MAIN_FILE = "main_data.hdf5"
 METADATA_FILE = "metadata.json"
@@ -93,7 +95,7 @@ def read_minari(path: str | os.PathLike, env: str | None = None) -> FlatDataset:
             f"is {metadata['data_format']!r}; only hdf5 is read",
             "re-create the dataset with Minari's data_format='hdf5'",
         )
-    antmaze = env == "ant_maze" or (env is None and is_antmaze(metadata))
+    antmaze = SPECS[env].goal_conditioned if env in SPECS else env is None and is_antmaze(metadata)
     notes: list[str] = []
     with open_hdf5(main) as f:
         names = sorted(

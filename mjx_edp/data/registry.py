@@ -1,4 +1,5 @@
-"""Dataset names, where their files live, and loading a PATH or NAME into `Transitions`.
+"""Finding a dataset's file and loading a PATH or NAME into `Transitions` (the names and
+where each one's files may live: `catalog`).
 
 Names follow D4RL (without the `-v2` suffix, which is accepted and ignored):
 `{hopper,walker2d,halfcheetah}-{random,medium,medium-replay,medium-expert,expert}` and
@@ -30,87 +31,25 @@ from pathlib import Path
 from typing import Any
 
 from mjx_edp.data import minari, validate
-from mjx_edp.data.d4rl import FlatDataset, open_hdf5, qlearning_transitions, read_d4rl
+from mjx_edp.data.catalog import (
+    ENVS,
+    META_ENV,
+    META_MAZE,
+    META_NAME,
+    DatasetSpec,
+    cache_path,
+    d4rl_dir,
+    dataset_spec,
+    datasets,
+    minari_dir,
+    require_spec,
+)
+from mjx_edp.data.d4rl import open_hdf5, qlearning_transitions, read_d4rl
 from mjx_edp.data.errors import DatasetError
+from mjx_edp.data.flat import FlatDataset
 from mjx_edp.envs.registry import ANTMAZE_VARIANTS, LOCOMOTION_QUALITIES  # noqa: F401 (re-exported)
-from mjx_edp.envs.spec import SPECS, EnvSpec
 
 log = logging.getLogger(__name__)
-
-
-# The envs' own registrations (`mjx_edp.envs.registry`): shapes, episode ends, dataset names.
-ENVS: dict[str, EnvSpec] = SPECS
-# D4RL's antmaze-v2 files, named after the maze and the collection flags.
-_ANTMAZE_D4RL_FILE = {
-    "umaze": "Ant_maze_u-maze_noisy_multistart_False_multigoal_False_sparse_fixed.hdf5",
-    "umaze-diverse": "Ant_maze_u-maze_noisy_multistart_True_multigoal_True_sparse_fixed.hdf5",
-    "medium-play": "Ant_maze_big-maze_noisy_multistart_True_multigoal_False_sparse_fixed.hdf5",
-    "medium-diverse": "Ant_maze_big-maze_noisy_multistart_True_multigoal_True_sparse_fixed.hdf5",
-    "large-play": "Ant_maze_hardest-maze_noisy_multistart_True_multigoal_False_sparse_fixed.hdf5",
-    "large-diverse": "Ant_maze_hardest-maze_noisy_multistart_True_multigoal_True_sparse_fixed.hdf5",
-}
-# Metadata keys our writer's callers (the generator) store, read back here.
-META_ENV, META_NAME, META_MAZE = "env", "dataset_name", "maze"
-
-
-@dataclasses.dataclass(frozen=True)
-class DatasetSpec:
-    name: str  # "hopper-medium-replay", "antmaze-large-play"
-    env: str  # key of ENVS
-    maze: str | None  # "umaze" | "medium" | "large" for ant_maze
-    d4rl_files: tuple[str, ...]  # file names to look for in D4RL's directory
-    minari_id: str  # without version: "mujoco/hopper/medium-replay", "D4RL/antmaze/umaze"
-
-    @property
-    def env_spec(self) -> EnvSpec:
-        return ENVS[self.env]
-
-
-def _make_specs() -> dict[str, DatasetSpec]:
-    specs = {}
-    for env in ENVS.values():
-        for name in env.datasets:
-            variant = name.removeprefix(f"{env.dataset_prefix}-")
-            if env.has_maze:  # antmaze-v2: "{maze}[-{goals}]", files named after the maze
-                files = (_ANTMAZE_D4RL_FILE[variant], f"{name}-v2.hdf5", f"{name}.hdf5")
-                maze = variant.split("-")[0]
-                minari_id = f"D4RL/{env.dataset_prefix}/{variant}"
-            else:
-                d4rl_file = f"{env.name}_{variant.replace('-', '_')}-v2.hdf5"  # D4RL's download
-                files, maze = (d4rl_file, f"{name}-v2.hdf5", f"{name}.hdf5"), None
-                minari_id = f"mujoco/{env.name}/{variant}"
-            specs[name] = DatasetSpec(name, env.name, maze, files, minari_id)
-    return specs
-
-
-DATASETS = _make_specs()
-
-
-def dataset_spec(name: str) -> DatasetSpec | None:
-    """The spec of a D4RL-style name ('hopper-medium', 'hopper-medium-v2', 'hopper_medium-v2')."""
-    key = re.sub(r"-v\d+$", "", name.strip().lower().replace("_", "-"))
-    return DATASETS.get(key)
-
-
-# --------------------------------------------------------------------------- locations
-
-
-def d4rl_dir() -> Path:
-    return Path(os.environ.get("D4RL_DATASET_DIR") or "~/.d4rl/datasets").expanduser()
-
-
-def minari_dir() -> Path:
-    return Path(os.environ.get("MINARI_DATASETS_PATH") or "~/.minari/datasets").expanduser()
-
-
-def cache_dir() -> Path:
-    return Path(os.environ.get("MJX_EDP_DATA_DIR") or "~/.cache/mjx_edp").expanduser()
-
-
-def cache_path(name: str) -> Path:
-    """Where the generator writes dataset `name` (the canonical name, D4RL layout)."""
-    spec = _require_spec(name)
-    return cache_dir() / f"{spec.name}.hdf5"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -180,7 +119,7 @@ def locate(
                 path,
                 None,
                 "no such file, and not a dataset name",
-                f"pass an existing file or one of: {', '.join(DATASETS)}",
+                f"pass an existing file or one of: {', '.join(datasets())}",
             )
         return Located(path, detect_format(path), "path", None)
     tried = _candidates(spec, sources)
@@ -201,15 +140,6 @@ def locate(
     return Located(Path(out), "d4rl", "generated", spec)
 
 
-def _require_spec(name: str) -> DatasetSpec:
-    spec = dataset_spec(name)
-    if spec is None:
-        raise DatasetError(
-            None, None, f"unknown dataset name {name!r}", f"use one of: {', '.join(DATASETS)}"
-        )
-    return spec
-
-
 def generate_dataset(name: str, **options: Any) -> Path:
     """Generate dataset `name` into `cache_path(name)` with `mjx_edp.data.generate`.
 
@@ -217,7 +147,7 @@ def generate_dataset(name: str, **options: Any) -> Path:
     writes `path` with `d4rl.write_d4rl_hdf5` (metadata `env`, `dataset_name`, `maze`, and its
     provenance) and returns the path.
     """
-    spec = _require_spec(name)
+    spec = require_spec(name)
     try:
         module = importlib.import_module("mjx_edp.data.generate")
     except ModuleNotFoundError as e:
@@ -283,7 +213,7 @@ def _env_from_metadata(meta: dict[str, Any]) -> str | None:
 
 
 def _spec_from_file_name(path: Path) -> DatasetSpec | None:
-    for spec in DATASETS.values():
+    for spec in datasets().values():
         if path.name in spec.d4rl_files:
             return spec
     return dataset_spec(path.stem) if path.suffix in (".hdf5", ".h5") else None

@@ -16,7 +16,7 @@ import numpy as np
 from mjx_edp.data.errors import DatasetError
 
 if TYPE_CHECKING:
-    from mjx_edp.data.d4rl import FlatDataset
+    from mjx_edp.data.flat import FlatDataset
 
 ACTION_TOLERANCE = 1e-4
 # Maps (key, flat row) to (key as stored, row as stored): Minari files name rows by episode.

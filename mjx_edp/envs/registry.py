@@ -15,7 +15,7 @@ import functools
 
 from mjx_edp.envs import ant_maze, locomotion
 from mjx_edp.envs.base import config_replace
-from mjx_edp.envs.spec import SPECS, EnvSpec, env_names, env_spec, register
+from mjx_edp.envs.spec import SPECS, EnvSpec, env_spec, register
 from mjx_edp.envs.wrappers import EpisodeWrapper
 
 PRESETS = ("faithful", "fast")
@@ -81,9 +81,6 @@ register(
         aliases=("antmaze",),
     )
 )
-
-LOCOMOTION = env_names("locomotion")
-ENV_NAMES = env_names()
 
 
 def default_config(name: str):

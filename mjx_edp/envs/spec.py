@@ -67,5 +67,6 @@ def env_spec(name: str, *, aliases: bool = False) -> EnvSpec:
 
 
 def env_names(family: str | None = None) -> tuple[str, ...]:
-    """Registered env names, all or those of one family, in registration order."""
+    """Registered env names, all or those of one family, in registration order (read at each
+    call: an env a user's module registers later is a valid choice everywhere)."""
     return tuple(n for n, s in SPECS.items() if family is None or s.family == family)

@@ -35,8 +35,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from mjx_edp.train.checkpoint import CheckpointError
-from mjx_edp.train.config import ConfigError, SamplingSection
+from mjx_edp.run.checkpoint import CheckpointError
+from mjx_edp.run.config import ConfigError, SamplingSection
 
 USAGE = __doc__.split("\n\n")[0]
 KEYS = ("run", "checkpoints", "eval.episodes", "eval.seed", "eval.backend", "gym_episodes", "out")
@@ -240,7 +240,7 @@ def _main(args: EvalArgs) -> int:
         text += f"\n| run | step | batched (ours, {backend} physics) | Gymnasium | difference | z | agree |\n|---|---|---|---|---|---|---|\n"
         checks = []
         for r, res in zip(runs, results, strict=True):
-            from mjx_edp.train.setup import build_agent, eval_sampling
+            from mjx_edp.run.setup import build_agent, eval_sampling
 
             agent = build_agent(r.config)
             state = jax.tree.map(lambda x: x[-1, 0], r.states)  # last checkpoint, seed 0

@@ -20,11 +20,10 @@ import numpy as np
 from mjx_edp import parallel
 from mjx_edp.eval import metrics as em
 from mjx_edp.eval.evaluator import make_evaluator, over_policies
-from mjx_edp.train import checkpoint as ck
-from mjx_edp.train.config import ConfigError, RunConfig
-from mjx_edp.train.group import agent_identity
-from mjx_edp.train.program import eval_key
-from mjx_edp.train.setup import build_agent, build_env, eval_sampling
+from mjx_edp.run import checkpoint as ck
+from mjx_edp.run.config import ConfigError, RunConfig
+from mjx_edp.run.setup import agent_identity, build_agent, build_env, eval_sampling
+from mjx_edp.run.state import abstract_state, eval_key
 
 
 @dataclasses.dataclass
@@ -61,7 +60,7 @@ def load_run(path: str | Path, which: str | list[int] = "all") -> RunCheckpoints
     steps = select_steps(available, [step] if step is not None else which)
     meta = mngr.read_meta(steps[0])
     obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
-    target = ck.abstract_state(cfg, build_agent(cfg), obs_dim, act_dim)
+    target = abstract_state(cfg, build_agent(cfg), obs_dim, act_dim)
     states = [mngr.restore(s, target)[0].agent for s in steps]
     mngr.close()
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *states)
@@ -92,7 +91,7 @@ def program_key(cfg: RunConfig) -> str:
     """Runs that share this key can be stacked into one program: the datasets of one env (a
     grouped training row) too, as the dataset enters the policy only through its state (TD3+BC's
     observation statistics) and the env only through the maze; EDP-TD3 and diffusion BC runs too,
-    as their agents differ only in the training loss weight (`group.agent_identity`)."""
+    as their agents differ only in the training loss weight (`run.setup.agent_identity`)."""
     d = cfg.to_dict()
     d["sampling"] = {k: v for k, v in d["sampling"].items() if k not in RUNTIME_SAMPLING}
     d["algo"] = agent_identity(cfg)
@@ -283,7 +282,7 @@ def run_program(
 
 def policy_keys(run: RunCheckpoints, seed: int | None) -> jax.Array:
     """One evaluation key per (checkpoint, seed). By default the training run's own evaluation
-    keys (`program.eval_key`), so a checkpoint scores here exactly as it did during training;
+    keys (`run.state.eval_key`), so a checkpoint scores here exactly as it did during training;
     `seed` folds in a different draw of episodes."""
     keys = jnp.stack([eval_key(run.config, s) for s in run.steps])  # (ckpts, seeds, 2)
     if seed is not None:

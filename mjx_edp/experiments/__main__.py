@@ -291,8 +291,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     from mjx_edp.data.errors import DatasetError
     from mjx_edp.experiments.runner import ExperimentError
-    from mjx_edp.train.checkpoint import CheckpointError
-    from mjx_edp.train.config import ConfigError
+    from mjx_edp.run.checkpoint import CheckpointError
+    from mjx_edp.run.config import ConfigError
 
     try:
         commands = {"run": cmd_run, "collect": cmd_collect, "report": cmd_report}

@@ -113,7 +113,7 @@ def pack_checkpoints(metrics: str | Path, out: Path, max_mb: float | None) -> li
     """For each summarised training cell whose run directory is here: its last checkpoint with
     the run's config, as `out/<table>__<cell>.ckpt.tar.gz` (loadable by `mjx_edp.eval` once
     unpacked); one over `max_mb` is left out and said so. Lines to print."""
-    from mjx_edp.train import checkpoint as ck
+    from mjx_edp.run import checkpoint as ck
 
     lines = []
     for f in sorted(Path(metrics).glob("*/*.json")):

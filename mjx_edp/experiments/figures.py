@@ -197,7 +197,7 @@ def trajectories(
     import jax
 
     from mjx_edp.eval import batch
-    from mjx_edp.train.config import ConfigError
+    from mjx_edp.run.config import ConfigError
 
     run = batch.load_run(run_dir, "last")
     cfg = run.config

@@ -555,7 +555,7 @@ def cost_section(sums: Summaries) -> list[str]:
     return lines
 
 
-# Training algorithms whose cells train in one program (`train.group.agent_identity`: diffusion BC
+# Training algorithms whose cells train in one program (`run.setup.agent_identity`: diffusion BC
 # is EDP-TD3 with eta = 0), so "Still to run" gives them one selection.
 SHARED_PROGRAM = {"diffusion_bc": "edp_td3"}
 

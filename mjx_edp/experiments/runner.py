@@ -67,8 +67,8 @@ from mjx_edp.experiments import figures, variants
 from mjx_edp.experiments import summary as sm
 from mjx_edp.experiments.report import documented_datasets, sample_id
 from mjx_edp.experiments.tables import EAS_ALGO, Cell, with_sources
-from mjx_edp.train import checkpoint as ck
-from mjx_edp.train.config import (
+from mjx_edp.run import checkpoint as ck
+from mjx_edp.run.config import (
     AlgoSection,
     ConfigError,
     EnvSection,
@@ -76,8 +76,8 @@ from mjx_edp.train.config import (
     RunConfig,
     TrainSection,
 )
-from mjx_edp.train.rundir import _diff
-from mjx_edp.train.setup import build_agent
+from mjx_edp.run.rundir import _diff
+from mjx_edp.run.setup import build_agent
 
 log = logging.getLogger(__name__)
 
@@ -559,8 +559,8 @@ def _run_cells(cells: tuple[Cell, ...], s: Settings, on_chunk, deadline: float |
 
 def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | None) -> list[Path]:
     """Train the cells (one program) unless finished, then write each one's summary."""
+    from mjx_edp.run.setup import eval_sampling
     from mjx_edp.train.loop import train_cells
-    from mjx_edp.train.setup import eval_sampling
 
     cfgs = [train_config(c, s) for c in cells]
     # A finished run is not compiled again.

@@ -20,9 +20,9 @@ import numpy as np
 
 from mjx_edp.eval import metrics as em
 from mjx_edp.experiments.tables import Cell
-from mjx_edp.train import checkpoint as ck
-from mjx_edp.train import runinfo
-from mjx_edp.train.sinks import read_metrics
+from mjx_edp.run import checkpoint as ck
+from mjx_edp.run import runinfo
+from mjx_edp.run.sinks import read_metrics
 
 SCHEMA = 1
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from mjx_edp.data import registry as data_registry
+from mjx_edp.data import catalog
 from mjx_edp.envs.spec import env_names, env_spec
 
 LOCOMOTION_ENVS = env_names("locomotion")
@@ -72,7 +72,7 @@ class Cell:
 
     @property
     def env(self) -> str:
-        return data_registry.dataset_spec(self.dataset).env
+        return catalog.dataset_spec(self.dataset).env
 
     @property
     def source(self) -> Cell | None:

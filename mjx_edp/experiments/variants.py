@@ -23,9 +23,9 @@ import numpy as np
 from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.eval import batch
 from mjx_edp.eval import metrics as em
-from mjx_edp.train import checkpoint as ck
-from mjx_edp.train.config import RunConfig
-from mjx_edp.train.setup import build_agent, build_env, eval_sampling
+from mjx_edp.run import checkpoint as ck
+from mjx_edp.run.config import RunConfig
+from mjx_edp.run.setup import build_agent, build_env, eval_sampling
 
 
 def last_checkpoints(run_dir, window: int = em.RAT_WINDOW) -> list[int]:

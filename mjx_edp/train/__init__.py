@@ -5,7 +5,7 @@
     python -m mjx_edp.train -m env=hopper seed=0,1,2                     # a sweep: one run each
     python -m mjx_edp.train env=hopper algo.hidden=[64,64] +algo.overrides.eta=0.5
 
-Keys (defaults in `config.RunConfig`): env (hopper | walker2d | halfcheetah | ant_maze),
+Keys (defaults in `mjx_edp.run.config.RunConfig`): env (hopper | walker2d | halfcheetah | ant_maze),
 dataset (D4RL name; default `<env>-medium`, `antmaze-umaze`), dataset_path (HDF5 file or Minari
 dir; `dataset` then only labels the run), algo (edp_td3 | edp_crr | edp_iql | td3bc | diffusion_ql
 | diffusion_bc; default edp_iql on ant_maze, edp_td3 otherwise), algo.hidden, algo.batch_size,
@@ -21,10 +21,10 @@ Sweeps (`-m`): leave run_dir unset (every job gets a new directory under runs_ro
 the jobs from the swept keys, e.g. `name='hopper-s${seed}'`; one run_dir for all jobs would make
 the second job refuse the first job's directory.
 
-Run directories and resuming: see `rundir.py` (same run_dir/name + same config -> resume from the
+Run directories and resuming: see `mjx_edp/run/rundir.py` (same run_dir/name + same config -> resume from the
 last checkpoint; a new run never reuses an old directory). Contents: config.json, metrics.jsonl,
 tensorboard/, learning_curve.png, run_info.json, checkpoints/<step>/ (orbax).
-`checkpoint.load_policy(path)` returns a trained policy.
+`mjx_edp.run.checkpoint.load_policy(path)` returns a trained policy.
 
 Several datasets of one env in one compiled program: `loop.train_cells([cfg_a, cfg_b, ...])`
 (`group.py`; the experiments runner's `--group-datasets`), each run in its own directory as above.

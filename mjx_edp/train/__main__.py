@@ -21,8 +21,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from mjx_edp.conf import register_base
 from mjx_edp.data.errors import DatasetError
-from mjx_edp.train.checkpoint import CheckpointError
-from mjx_edp.train.config import ConfigError, RunConfig
+from mjx_edp.run.checkpoint import CheckpointError
+from mjx_edp.run.config import ConfigError, RunConfig
 
 register_base()
 

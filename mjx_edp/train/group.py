@@ -42,9 +42,11 @@ from flax import struct
 from mjx_edp.agents.registry import Agent, agent_spec
 from mjx_edp.data import dataset as ds
 from mjx_edp.data.dataset import Transitions
-from mjx_edp.train.config import ConfigError, RunConfig
-from mjx_edp.train.program import TrainState, after_chunk, eval_key, make_run_fns, make_train
-from mjx_edp.train.rundir import _diff
+from mjx_edp.run.config import ConfigError, RunConfig
+from mjx_edp.run.rundir import _diff
+from mjx_edp.run.setup import agent_identity, build_agent
+from mjx_edp.run.state import TrainState, eval_key
+from mjx_edp.train.program import after_chunk, make_run_fns, make_train
 
 
 @struct.dataclass
@@ -104,20 +106,6 @@ def make_group_train(
     return init, train_chunk
 
 
-def agent_identity(cfg: RunConfig) -> dict:
-    """What the agents of cells must share to be one program's: the update function and its
-    config, less eta where the update takes it traced (EDP-TD3 = diffusion BC but for eta)."""
-    from mjx_edp.train.setup import build_agent  # setup loads datasets; group needs only this
-
-    if cfg.algo.name == "auto":  # unresolved: its section is what it has
-        return cfg.to_dict()["algo"]
-    agent = build_agent(cfg)
-    conf = dataclasses.asdict(agent.config)
-    if agent_spec(agent.name).traced_eta:
-        conf.pop("eta")
-    return {"update": f"{agent.update.__module__}.{agent.update.__name__}", "config": conf}
-
-
 def program_identity(cfg: RunConfig) -> dict:
     """What cells must share to be one program: all but the dataset, the seed, where the run lives
     and how it is shown; the maze (ant-maze datasets of two mazes are two envs); and of the
@@ -160,8 +148,6 @@ class Layout:
     def cell_etas(self) -> tuple[float, ...] | None:
         """Each cell's loss weight eta where the cells' differ (EDP-TD3 with diffusion BC), else
         None: the program has the config's eta as a constant."""
-        from mjx_edp.train.setup import build_agent
-
         if not self.stacked:
             return None
         agents = [build_agent(c) for c in self.cfgs]

@@ -36,13 +36,10 @@ import numpy as np
 
 from mjx_edp import parallel
 from mjx_edp.eval.evaluator import make_evaluator, over_policies
-from mjx_edp.train import checkpoint as ck
-from mjx_edp.train import rundir, runinfo
-from mjx_edp.train.config import ConfigError, RunConfig
-from mjx_edp.train.group import Layout, check_group
-from mjx_edp.train.program import state_sharding
-from mjx_edp.train.record import RunRecord
-from mjx_edp.train.setup import (
+from mjx_edp.run import checkpoint as ck
+from mjx_edp.run import rundir, runinfo
+from mjx_edp.run.config import ConfigError, RunConfig
+from mjx_edp.run.setup import (
     agent_record,
     build_agent,
     build_env,
@@ -52,6 +49,9 @@ from mjx_edp.train.setup import (
     obs_stats,
     scale_rewards,
 )
+from mjx_edp.run.state import state_sharding
+from mjx_edp.train.group import Layout, check_group
+from mjx_edp.train.record import RunRecord
 
 log = logging.getLogger(__name__)
 

@@ -1,8 +1,8 @@
 """The pure, compiled pieces of a run, PureJaxRL-style: `make_train(config, agent, ...)` returns
 `init(key) -> TrainState` and `train_chunk(state, data) -> (state, metrics)`, with every seed
 trained together under `vmap` and `chunk` updates fused in one `lax.scan` (batches sampled on
-device). The Python loop (`loop.py`) only calls them. `state_sharding(mesh)` says where a
-`TrainState` lives on several devices: seeds split, the rest on every device.
+device). The Python loop (`loop.py`) only calls them. The state itself, its initialisation and
+its placement on several devices are the run layer's (`mjx_edp/run/state.py`).
 
 `make_run_fns` holds what one seed does (init, one chunk, batches from `sample(data, key,
 batch_size)`); `make_train` vmaps it over the seeds of one dataset, `group.make_group_train`
@@ -13,43 +13,15 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import Any
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
-from mjx_edp import parallel
-from mjx_edp.agents.registry import Agent, agent_spec
+from mjx_edp.agents.registry import Agent
 from mjx_edp.agents.updates import run_updates
 from mjx_edp.data.dataset import sample_batch
-from mjx_edp.train.config import RunConfig
-
-
-@struct.dataclass
-class TrainState:
-    agent: Any  # agent states stacked on a leading seed (run) axis
-    rng: jax.Array  # (num_seeds, 2) training keys, split every chunk
-    step: jax.Array  # () int32: updates done
-    obs_mean: jax.Array  # normalizer stats of the dataset (`AgentSpec.with_obs_stats`: TD3+BC's)
-    obs_std: jax.Array
-
-
-def state_sharding(mesh: jax.sharding.Mesh) -> TrainState:
-    """The shardings of a `TrainState` on `mesh` (`parallel.make_mesh(num_seeds)`): agent states
-    and keys split on their seed axis, the step and the normalizer stats replicated."""
-    by_seed, whole = parallel.sharded(mesh, parallel.SEEDS), parallel.replicated(mesh)
-    return TrainState(by_seed, by_seed, whole, whole, whole)
-
-
-def seed_keys(cfg: RunConfig) -> jax.Array:
-    return jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.num_seeds)
-
-
-def eval_key(cfg: RunConfig, step: int) -> jax.Array:
-    """Evaluation keys depend only on (seed, step): a resumed run evaluates as an unbroken one."""
-    base = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 0x5EED)
-    return jax.random.split(jax.random.fold_in(base, step), cfg.num_seeds)
+from mjx_edp.run.config import RunConfig
+from mjx_edp.run.state import TrainState, make_init, make_init_one
 
 
 def make_run_fns(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int, sample: Callable):
@@ -59,14 +31,7 @@ def make_run_fns(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int, sampl
     `sample(data, key, batch_size)`; `eta`: the run's traced loss weight (a spec with
     `traced_eta`), for a program whose runs differ in it."""
     batch_size = agent.config.batch_size
-    with_obs_stats = agent_spec(agent.name).with_obs_stats
-
-    def init_one(k, obs_mean, obs_std):
-        k_init, k_train = jax.random.split(k)
-        state = agent.init(k_init, obs_dim, act_dim)
-        if with_obs_stats is not None:
-            state = with_obs_stats(state, obs_mean, obs_std)
-        return state, k_train
+    init_one = make_init_one(agent, obs_dim, act_dim)
 
     def chunk_one(state, key, data, eta=None):
         key, k_chunk = jax.random.split(key)
@@ -87,12 +52,8 @@ def after_chunk(ts: TrainState, states, rngs, metrics: dict, chunk: int):
 
 
 def make_train(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int):
-    init_one, chunk_one = make_run_fns(cfg, agent, obs_dim, act_dim, sample_batch)
-
-    def init(key: jax.Array, obs_mean: jax.Array, obs_std: jax.Array) -> TrainState:
-        keys = jax.random.split(key, cfg.num_seeds)
-        states, rngs = jax.vmap(init_one, in_axes=(0, None, None))(keys, obs_mean, obs_std)
-        return TrainState(states, rngs, jnp.zeros((), jnp.int32), obs_mean, obs_std)
+    _, chunk_one = make_run_fns(cfg, agent, obs_dim, act_dim, sample_batch)
+    init = make_init(cfg, agent, obs_dim, act_dim)
 
     def train_chunk(ts: TrainState, data):
         states, rngs, metrics = jax.vmap(chunk_one, in_axes=(0, 0, None))(ts.agent, ts.rng, data)

@@ -13,11 +13,11 @@ import jax
 import numpy as np
 
 from mjx_edp.eval import metrics as em
-from mjx_edp.train import rundir, runinfo
-from mjx_edp.train.checkpoint import Checkpointer
-from mjx_edp.train.config import RunConfig
-from mjx_edp.train.program import TrainState
-from mjx_edp.train.sinks import MetricSink
+from mjx_edp.run import rundir, runinfo
+from mjx_edp.run.checkpoint import Checkpointer
+from mjx_edp.run.config import RunConfig
+from mjx_edp.run.sinks import MetricSink
+from mjx_edp.run.state import TrainState
 
 
 def write_json(path: Path, obj) -> None:

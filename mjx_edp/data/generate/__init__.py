@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from mjx_edp.data import registry
+from mjx_edp.data import catalog
 from mjx_edp.data.errors import DatasetError
 
 log = logging.getLogger(__name__)
@@ -144,7 +144,7 @@ def train_controller_command() -> str:
 
 
 def quality_of(name: str) -> tuple[str, str]:
-    spec = registry.dataset_spec(name)
+    spec = catalog.dataset_spec(name)
     if spec is None:
         raise DatasetError(None, None, f"unknown dataset name {name!r}")
     return spec.env, spec.name.removeprefix(f"{spec.env_spec.dataset_prefix}-")
@@ -162,7 +162,7 @@ def default_size(name: str) -> int:
 def _maze_recipe(env: str) -> bool:
     """Maze datasets are collected by the goal-reaching controller (`_antmaze`), the others by
     the behaviour policies of their quality (`_locomotion`)."""
-    return registry.ENVS[env].has_maze
+    return catalog.ENVS[env].has_maze
 
 
 def chunk_steps_for(n: int, num_envs: int) -> int:
@@ -306,7 +306,7 @@ def _cached_part(name, n, seed, num_envs, backend, env_config):
     from mjx_edp.data.d4rl import open_hdf5, read_d4rl, read_metadata
     from mjx_edp.data.generate import policy
 
-    path = registry.cache_path(name)
+    path = catalog.cache_path(name)
     if not path.is_file():
         return None
     want = {
@@ -459,7 +459,7 @@ def generate_arrays(
     """The arrays and metadata of dataset `name`, without writing anything."""
     import jax
 
-    spec = registry.dataset_spec(name)
+    spec = catalog.dataset_spec(name)
     if spec is None:
         raise DatasetError(None, None, f"unknown dataset name {name!r}")
     check_policies(spec.name)
@@ -480,9 +480,9 @@ def generate_arrays(
                 spec.name, env_name, quality, n, seed, num_envs, backend, progress, overrides
             )
     meta = {
-        registry.META_ENV: spec.env,
-        registry.META_NAME: spec.name,
-        registry.META_MAZE: spec.maze,
+        catalog.META_ENV: spec.env,
+        catalog.META_NAME: spec.name,
+        catalog.META_MAZE: spec.maze,
         "generator": {
             "version": GENERATOR_VERSION,
             "seed": int(seed),
@@ -503,10 +503,10 @@ def generate_arrays(
 
 
 def generate_dataset(name: str, path: str | Path | None = None, **options: Any) -> Path:
-    """Generate dataset `name` and write it to `path` (default `registry.cache_path(name)`)."""
+    """Generate dataset `name` and write it to `path` (default `catalog.cache_path(name)`)."""
     from mjx_edp.data.d4rl import write_d4rl_hdf5
 
-    path = Path(path) if path is not None else registry.cache_path(name)
+    path = Path(path) if path is not None else catalog.cache_path(name)
     data, meta = generate_arrays(name, **options)
     write_d4rl_hdf5(path, data, meta)
     log.warning("wrote %s (%d transitions)", path, len(data["rewards"]))

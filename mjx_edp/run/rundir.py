@@ -15,7 +15,7 @@ import json
 import time
 from pathlib import Path
 
-from mjx_edp.train.config import ConfigError, RunConfig
+from mjx_edp.run.config import ConfigError, RunConfig
 
 CONFIG_FILE = "config.json"
 

@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_edp.agents.registry import Agent, make_agent
+from mjx_edp.agents.registry import Agent, agent_spec, make_agent
 from mjx_edp.data import dataset as ds
 from mjx_edp.data import registry as data_registry
 from mjx_edp.data.d4rl import qlearning_transitions
 from mjx_edp.data.errors import DatasetError
 from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.envs.registry import make as make_env
-from mjx_edp.train.config import ConfigError, RunConfig
+from mjx_edp.run.config import ConfigError, RunConfig
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +37,18 @@ def build_agent(cfg: RunConfig) -> Agent:
         raise ConfigError(f"algo.overrides {sorted(overrides)} for {cfg.algo.name}: {e}") from None
     except ValueError as e:
         raise ConfigError(f"algo {cfg.algo.name}: {e}") from None
+
+
+def agent_identity(cfg: RunConfig) -> dict:
+    """What the agents of cells must share to be one program's: the update function and its
+    config, less eta where the update takes it traced (EDP-TD3 = diffusion BC but for eta)."""
+    if cfg.algo.name == "auto":  # unresolved: its section is what it has
+        return cfg.to_dict()["algo"]
+    agent = build_agent(cfg)
+    conf = dataclasses.asdict(agent.config)
+    if agent_spec(agent.name).traced_eta:
+        conf.pop("eta")
+    return {"update": f"{agent.update.__module__}.{agent.update.__name__}", "config": conf}
 
 
 def agent_record(cfg: RunConfig) -> dict:

@@ -28,13 +28,13 @@ from typing import Any
 
 import jax
 
-from mjx_edp.agents.registry import AGENT_NAMES, DEFAULT_AGENT
-from mjx_edp.data import registry as data_registry
+from mjx_edp.agents.registry import DEFAULT_AGENT
+from mjx_edp.agents.spec import agent_names
+from mjx_edp.data import catalog
 from mjx_edp.diffusion.samplers import METHODS as SAMPLING_METHODS
 from mjx_edp.diffusion.samplers import SPACINGS as SAMPLING_SPACINGS
 from mjx_edp.diffusion.samplers import SamplingConfig
-from mjx_edp.envs.registry import ENV_NAMES
-from mjx_edp.envs.spec import EnvSpec, env_spec
+from mjx_edp.envs.spec import EnvSpec, env_names, env_spec
 
 log = logging.getLogger(__name__)
 
@@ -224,8 +224,8 @@ class RunConfig:
     # ---------------------------------------------------------------- validation
 
     def validate_basic(self) -> None:
-        _choice("env.name", self.env.name, ENV_NAMES)
-        _choice("algo.name", self.algo.name, ("auto",) + AGENT_NAMES)
+        _choice("env.name", self.env.name, env_names())
+        _choice("algo.name", self.algo.name, ("auto",) + agent_names())
         _choice("eval.backend", self.eval.backend, ("auto", "mjx", "c"))
         _choice("sampling.method", self.sampling.method, ("auto",) + SAMPLING_METHODS)
         _choice("sampling.spacing", self.sampling.spacing, SAMPLING_SPACINGS)
@@ -277,10 +277,10 @@ class RunConfig:
             )
 
     def validate_resolved(self) -> None:
-        spec = data_registry.dataset_spec(self.dataset) if self.dataset else None
+        spec = catalog.dataset_spec(self.dataset) if self.dataset else None
         if spec is None and self.dataset_path is None:
             raise ConfigError(
-                f"unknown dataset {self.dataset!r}; valid: {', '.join(data_registry.DATASETS)}"
+                f"unknown dataset {self.dataset!r}; valid: {', '.join(catalog.datasets())}"
                 " (or give dataset_path=FILE)"
             )
         if spec is not None and spec.env != self.env.name:
@@ -290,7 +290,7 @@ class RunConfig:
 
     @property
     def maze(self) -> str | None:
-        spec = data_registry.dataset_spec(self.dataset or "")
+        spec = catalog.dataset_spec(self.dataset or "")
         if not self.env_spec.has_maze:
             return None
         return spec.maze if spec and spec.maze else self.env_spec.config().maze  # umaze

@@ -15,14 +15,13 @@ from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
 from mjx_edp.agents.registry import Agent
 from mjx_edp.diffusion.samplers import SamplingConfig
-from mjx_edp.train.config import RunConfig
-from mjx_edp.train.program import TrainState, make_train
-from mjx_edp.train.setup import build_agent, eval_sampling
+from mjx_edp.run.config import RunConfig
+from mjx_edp.run.setup import build_agent, eval_sampling
+from mjx_edp.run.state import TrainState, abstract_state
 
 CONFIG_FILE = "config.json"
 
@@ -100,16 +99,6 @@ def latest_step(run_dir: str | os.PathLike) -> int | None:
     """The run's latest complete checkpoint step (None: none)."""
     steps = saved_steps(run_dir)
     return steps[-1] if steps else None
-
-
-def abstract_state(cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int) -> TrainState:
-    init, _ = make_train(cfg, agent, obs_dim, act_dim)
-    return jax.eval_shape(
-        init,
-        jax.random.PRNGKey(0),
-        jnp.zeros((obs_dim,), jnp.float32),
-        jnp.ones((obs_dim,), jnp.float32),
-    )
 
 
 @dataclasses.dataclass
