@@ -738,7 +738,20 @@ def long_section(
         + "; ".join(f"{a} episodes per seed ({b} for each of the last 10)" for a, b in episodes)
         + f", {got[0]['seeds']} seeds. *1 sample*: the same checkpoints evaluated again with "
         "num_candidates=1 (no EAS), which separates the policy from the action selection. "
-        f"Summaries in `{LONG_METRICS}/`.",
+        f"Summaries in `{LONG_METRICS}/`."
+        + (
+            " TD3+BC's EAS-50 columns hold its deterministic actor's scores (it has no sampler)."
+            if any(s["algo"] == "td3bc" for s in got)
+            else ""
+        )
+        + (
+            f" Locomotion rows stop at {max(loco):,} steps, not the paper's 2,000,000: EDP-TD3 "
+            "with 3 seeds trains about 1,470 steps/s on one H100 (`benchmarks/train_step.py`), "
+            "so 2M steps would take 23 min per cell before its evaluation; every row of a table "
+            "has the same length."
+            if (loco := [s["steps"] for s in _own(long, "locomotion")]) and max(loco) < 2_000_000
+            else ""
+        ),
         "",
         f"| dataset | behaviour data | algorithm | steps | RAT (EAS-50) | OMS (EAS-50) | "
         f"RAT (1 sample) | OMS (1 sample) | RAT ({paper.D4RL_LABEL}) | OMS ({paper.D4RL_LABEL}) "
