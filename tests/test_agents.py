@@ -147,7 +147,21 @@ def tiny(name, **kw):
     return make_agent(name, hidden=(32, 32), **kw)
 
 
-@pytest.mark.parametrize("name", agent_names())
+# One representative per distinct update program in the default run: EDP's sampled-target branch
+# (edp_td3), its IQL branch (edp_iql) and TD3+BC's update. edp_crr (the same branch as edp_td3 with
+# another policy weight), diffusion_bc (edp_td3's update at eta = 0) and diffusion_ql (edp_td3's
+# with the chain back-propagated: test_full_chain_fallback_backpropagates) are `pytest -m slow`:
+# each is one more compile (10-20 s cold) of a program already composed here.
+_SAME_UPDATE_AS_A_FAST_ONE = ("edp_crr", "diffusion_bc", "diffusion_ql")
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(n, marks=pytest.mark.slow) if n in _SAME_UPDATE_AS_A_FAST_ONE else n
+        for n in agent_names()
+    ],
+)
 def test_update_composes_under_scan_and_vmap(name):
     data = bandit(512)
     agent = tiny(name)

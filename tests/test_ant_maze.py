@@ -125,7 +125,9 @@ def test_maze_cells_goals_and_bfs():
 
 def test_resets_and_goals_follow_d4rl():
     keys = jax.random.split(jax.random.PRNGKey(1), 256)
-    env = envs.make("ant_maze", maze="medium")
+    # The draws are the env's, not the physics': MuJoCo C gives the same reset states as MJX
+    # without MJX's 20 s compile (the MJX ant's physics: the slow wall tests above).
+    env = envs.make("ant_maze", maze="medium", backend="c")
     s = jax.jit(jax.vmap(env.reset))(keys)
     xy, goal = np.asarray(s.data.qpos[:, :2]), np.asarray(s.info["goal"])
     assert np.all(np.abs(xy) <= 0.1 + 1e-6)

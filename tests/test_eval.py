@@ -203,11 +203,13 @@ def test_evaluator_counts_flipped_episodes_while_alive():
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(tmp_path_factory, tiny_run):
+    """Two runs of the tiny dataset: `a` trained here (2 seeds from seed 5: the training
+    programs of test_experiments.py's 2-seed EDP-IQL run), `b` tests/conftest.py's tiny run (1
+    seed from seed 0, shared with test_train.py). Tests copy them to write to them."""
     root = tmp_path_factory.mktemp("eval")
-    data = write_tiny_dataset(root / "hopper-tiny.hdf5")
-    a = train(tiny_config(data, root / "a", num_seeds=2))
-    b = train(tiny_config(data, root / "b", seed=5))
+    cfg_b, b = tiny_run
+    a = train(tiny_config(cfg_b.dataset_path, root / "a", num_seeds=2, seed=5))
     return root, a, b
 
 
@@ -229,7 +231,7 @@ def test_batched_checkpoint_evaluation_reproduces_training_scores(runs, tmp_path
         assert res["rat"] == pytest.approx(last["eval/rat"], rel=1e-5)
     assert report["runs"][0]["seeds"] == 2 and report["runs"][1]["seeds"] == 1
     text = (out / "table.md").read_text()
-    assert "| a | 20 |" in text and "| b | 40 |" in text and "OMS" in text
+    assert "| a | 20 |" in text and f"| {b.name} | 40 |" in text and "OMS" in text
     assert (out / "curves.png").stat().st_size > 0
     # A chosen checkpoint, other episodes, and the out directory is never reused.
     out2 = tmp_path / "ev2"

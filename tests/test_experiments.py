@@ -26,6 +26,7 @@ from mjx_edp.experiments import paper, report, runner, tables, variants
 from mjx_edp.experiments import summary as sm
 from mjx_edp.experiments.__main__ import main
 from mjx_edp.experiments.tables import Cell, PlanError
+from mjx_edp.run.config import ConfigError, parse_override
 from mjx_edp.run.setup import build_agent, eval_sampling
 from mjx_edp.run.sinks import read_metrics
 
@@ -707,7 +708,15 @@ def test_summary_numbers_use_eval_metrics():
     assert sm.seed_stats(h.max(0))["per_seed"] == [22.0, 23.0]
     stats = sm.seed_stats([1.0, 3.0])
     assert (stats["mean"], stats["std"]) == (2.0, 1.0)
-    assert runner.as_json("[32, 32]") == [32, 32] and runner.as_json("mjx") == "mjx"
+    # --set values: the training CLI's grammar (Hydra's), a list, a word, a bool, a float
+    assert [parse_override(a) for a in ("algo.hidden=[32,32]", "eval.backend=mjx")] == [
+        ("algo.hidden", [32, 32]),
+        ("eval.backend", "mjx"),
+    ]
+    assert parse_override("sampling.episode_noise=true") == ("sampling.episode_noise", True)
+    assert parse_override("sampling.t_end=1e-3") == ("sampling.t_end", 0.001)
+    with pytest.raises(ConfigError, match="without \\+ or ~"):
+        parse_override("+train.steps=3")
     assert (
         runner.train_config(tables.TABLES["ablations"][0], runner.Settings()).algo.name == "edp_td3"
     )
@@ -758,25 +767,8 @@ def test_group_datasets_trains_one_program(workspace, iql_run, tmp_path, monkeyp
         assert summ["cost"]["deferred_eval"]["share"] == 0.5
 
 
-def test_edp_td3_and_diffusion_bc_cells_train_and_evaluate_in_one_program(workspace, tmp_path):
-    """The runner groups the two algorithms' cells of a dataset (diffusion BC is EDP-TD3 with
-    eta = 0), and the deferred evaluation takes both runs' checkpoints in one program although
-    their agents' static configs differ in eta."""
-    s = settings(tmp_path, group_datasets=True, deferred_eval=True)
-    cells = tables.select("locomotion", ["hopper-medium", "edp_td3", "diffusion_bc"])
-    assert [c.algo for c in cells] == ["edp_td3", "diffusion_bc"]
-    plan = runner.describe_plan(runner.plan(cells, s), s)
-    assert "in one program with hopper-medium__diffusion_bc (4 runs)" in plan
-    out = runner.run(cells, s, echo=lambda _: None)
-    assert out.done == [c.key for c in cells] and not out.failed
-    got = [json.loads(sm.summary_path(s.metrics, c).read_text()) for c in cells]
-    for summ, other in zip(got, got[::-1], strict=True):
-        cost = summ["cost"]
-        assert cost["runs_in_program"] == 4 and cost["deferred_eval"]["programs"] == 1
-        # the program's time is counted once: each cell carries half of it
-        assert cost["shared_with"] == [other["run_dir"]]
-        assert cost["wall_share_s"] == pytest.approx(cost["wall_s"] / 2, abs=1e-3)
-        assert cost["deferred_eval"]["share"] == 0.5
+# EDP-TD3 and diffusion BC cells trained and evaluated in one program through the runner:
+# test_experiments_long.py (its long run is that group; one training of it serves both tests).
 
 
 def test_a_diverged_cell_leaves_its_group(monkeypatch, tmp_path):

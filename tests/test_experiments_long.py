@@ -24,7 +24,8 @@ from mjx_edp.experiments.__main__ import main
 def long_run(tmp_path_factory):
     """EDP-TD3 and diffusion BC on tiny hopper-medium data, 120 steps evaluated every 10 (12
     evaluations: two more than RAT's window), 2 episodes each but 5 for the last 10, and once
-    more with one sample: one grouped program, deferred evaluation compiled while training."""
+    more with one sample: one grouped program, deferred evaluation compiled while training.
+    Also the runner's grouping of the two algorithms' cells (test_edp_td3_and_diffusion_bc_...)."""
     root = tmp_path_factory.mktemp("long")
     write_tiny_dataset(root / "data" / "hopper-medium.hdf5", episodes=8, horizon=40)
     with pytest.MonkeyPatch.context() as mp:
@@ -43,8 +44,9 @@ def long_run(tmp_path_factory):
             compile_ahead=True,
         )
         cells = tables.select("locomotion", ["hopper-medium", "edp_td3", "diffusion_bc"])
+        plan = runner.describe_plan(runner.plan(cells, s), s)
         out = runner.run(cells, s, echo=lambda _: None)
-        yield root, s, cells, out
+        yield root, s, cells, out, plan
 
 
 def test_episode_plan_splits_the_rat_window():
@@ -89,7 +91,7 @@ def test_accelerator_evaluations_are_not_split_into_blocks(monkeypatch):
 
 
 def test_long_protocol_summaries(long_run):
-    _, s, cells, out = long_run
+    _, s, cells, out, _ = long_run
     assert out.done == [c.key for c in cells] and not out.failed
     for c in cells:
         summ = json.loads(sm.summary_path(s.metrics, c).read_text())
@@ -109,8 +111,26 @@ def test_long_protocol_summaries(long_run):
         assert not np.allclose(h, summ["eval_per_seed"])
 
 
+def test_edp_td3_and_diffusion_bc_cells_train_and_evaluate_in_one_program(long_run):
+    """The runner groups the two algorithms' cells of a dataset (diffusion BC is EDP-TD3 with
+    eta = 0), and the deferred evaluation takes both runs' checkpoints in one program although
+    their agents' static configs differ in eta: four programs for the two cells, not eight."""
+    _, s, cells, out, plan = long_run
+    assert [c.algo for c in cells] == ["edp_td3", "diffusion_bc"]
+    assert "in one program with hopper-medium__diffusion_bc (4 runs)" in plan
+    assert out.done == [c.key for c in cells] and not out.failed
+    got = [json.loads(sm.summary_path(s.metrics, c).read_text()) for c in cells]
+    for summ, other in zip(got, got[::-1], strict=True):
+        cost = summ["cost"]
+        assert cost["runs_in_program"] == 4 and cost["deferred_eval"]["programs"] == 4
+        # the program's time is counted once: each cell carries half of it
+        assert cost["shared_with"] == [other["run_dir"]]
+        assert cost["wall_share_s"] == pytest.approx(cost["wall_s"] / 2, abs=1e-3)
+        assert cost["deferred_eval"]["share"] == 0.5
+
+
 def test_a_summary_with_another_protocol_conflicts(long_run):
-    root, s, cells, _ = long_run
+    root, s, cells, *_ = long_run
     import dataclasses
 
     with pytest.raises(runner.ExperimentError, match="final episodes: 5 -> None"):
@@ -134,7 +154,7 @@ def test_eval_reserve_comes_off_the_training_budget(long_run, tmp_path, monkeypa
 
     from mjx_edp.train import loop
 
-    _, s, cells, _ = long_run
+    _, s, cells, *_ = long_run
     seen = []
     real = runner._budget_hook
 
@@ -166,7 +186,7 @@ def test_eval_reserve_comes_off_the_training_budget(long_run, tmp_path, monkeypa
 
 
 def test_detached_run_and_collect(long_run, tmp_path, capsys):
-    root, s, cells, _ = long_run
+    root, s, cells, *_ = long_run
     job = detach.start(
         ["run", "locomotion", "--dry-run", "--only", "hopper-medium", "--root", s.root],
         s.root,
@@ -196,7 +216,7 @@ def test_detached_run_and_collect(long_run, tmp_path, capsys):
 def test_report_shows_the_long_runs(long_run, tmp_path):
     from mjx_edp.experiments import figures, report
 
-    _, s, cells, _ = long_run
+    _, s, cells, *_ = long_run
     long = report.load_summaries(s.metrics)
     png = figures.learning_curves(long["locomotion"], "locomotion", tmp_path / "curves.png")
     text = report.render({}, {}, long=long, long_figures={"locomotion": "curves.png"})

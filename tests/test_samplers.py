@@ -60,12 +60,12 @@ def _dpm(schedule, x_t, order, nfe=15, clip=False):
     key = (schedule.num_steps, order, nfe, clip, x_t.shape)
     if key in _CACHE:
         return _CACHE[key]
-    fn = jax.jit(
-        lambda x: samplers.dpm_solver_sample(
-            exact_eps_fn(schedule), schedule, x, nfe=nfe, order=order, clip_denoised=clip
-        )
+    # Eager, not jitted: a jitted sampler is one program per NFE with every step unrolled (seconds
+    # of XLA compile each); eager, every step reuses the same few small cached kernels.
+    out = samplers.dpm_solver_sample(
+        exact_eps_fn(schedule), schedule, x_t, nfe=nfe, order=order, clip_denoised=clip
     )
-    _CACHE[key] = np.asarray(fn(x_t), np.float64)
+    _CACHE[key] = np.asarray(out, np.float64)
     return _CACHE[key]
 
 
@@ -170,19 +170,11 @@ def test_eas_prefers_higher_q_as_gap_grows():
 
 def _pp(schedule, x_t, solver, nfe, spacing, clip=False):
     key = ("pp", solver, nfe, spacing, clip, x_t.shape)
-    if key not in _CACHE:
-        fn = jax.jit(
-            lambda x: samplers.dpm_solver_pp_sample(
-                exact_eps_fn(schedule),
-                schedule,
-                x,
-                nfe,
-                solver,
-                clip_denoised=clip,
-                spacing=spacing,
-            )
+    if key not in _CACHE:  # eager, as `_dpm` (jit under vmap: test_new_methods_under_jit_and_vmap)
+        out = samplers.dpm_solver_pp_sample(
+            exact_eps_fn(schedule), schedule, x_t, nfe, solver, clip_denoised=clip, spacing=spacing
         )
-        _CACHE[key] = np.asarray(fn(x_t), np.float64)
+        _CACHE[key] = np.asarray(out, np.float64)
     return _CACHE[key]
 
 
@@ -293,7 +285,7 @@ def test_spacing_and_t_end_are_config_keys_of_every_cli():
     from mjx_edp.conf import register_base
     from mjx_edp.eval import __main__ as eval_cli
     from mjx_edp.experiments import runner, tables
-    from mjx_edp.run.config import ConfigError, RunConfig
+    from mjx_edp.run.config import ConfigError, RunConfig, parse_override
     from mjx_edp.run.setup import build_agent, eval_sampling
 
     # Defaults: today's sampler, unchanged.
@@ -324,7 +316,7 @@ def test_spacing_and_t_end_are_config_keys_of_every_cli():
     RunConfig().with_sampling(**dict(args.sampling)).validate_basic()
 
     # Experiments runner (--set).
-    settings = runner.Settings(overrides=(("sampling.spacing", runner.as_json("logsnr")),))
+    settings = runner.Settings(overrides=(parse_override("sampling.spacing=logsnr"),))
     cfg = runner.train_config(tables.TABLES["locomotion"][0], settings)
     assert cfg.sampling.spacing == "logsnr"
 

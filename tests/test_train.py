@@ -27,9 +27,9 @@ def dataset(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def full_run(dataset, tmp_path_factory):
-    cfg = tiny_config(dataset, tmp_path_factory.mktemp("runs") / "full")
-    return cfg, train(cfg)
+def full_run(tiny_run):
+    """tests/conftest.py's tiny run (test_eval.py evaluates it too); tests copy it to write."""
+    return tiny_run
 
 
 class _Kill(Exception):
@@ -67,7 +67,7 @@ def test_run_directory_contents(full_run):
     assert ck.Checkpointer(run_dir, read_only=True).steps() == [20, 40]
 
 
-def test_checkpoint_round_trip(full_run):
+def test_checkpoint_round_trip(full_run, tmp_path):
     cfg, run_dir = full_run
     policy = ck.load_policy(run_dir)
     assert policy.step == 40 and int(policy.state.step) == 40
@@ -82,7 +82,7 @@ def test_checkpoint_round_trip(full_run):
     a = np.asarray(jax.jit(policy.act)(obs, jax.random.PRNGKey(0)))
     assert a.shape == (3, policy.act_dim) and np.all(np.abs(a) <= 1)
     # Save -> restore of a whole TrainState gives identical leaves (params, opt states, rng...).
-    tmp = run_dir.parent / "roundtrip"
+    tmp = tmp_path / "roundtrip"  # not beside the shared run
     saver = ck.Checkpointer(tmp)
     saver.save(7, policy.state, {"x": 1})
     restored, meta = saver.restore(7, policy.state)
@@ -90,9 +90,9 @@ def test_checkpoint_round_trip(full_run):
     assert type(restored.agent) is type(policy.state.agent)
 
 
-def test_resume_equals_uninterrupted(full_run, dataset, tmp_path):
+def test_resume_equals_uninterrupted(full_run, tmp_path):
     cfg_full, run_full = full_run
-    cfg = tiny_config(dataset, tmp_path / "killed")
+    cfg = tiny_config(cfg_full.dataset_path, tmp_path / "killed")
 
     def kill_at_30(step):
         if step == 30:  # metrics of step 30 are written, the last checkpoint is step 20's
@@ -113,7 +113,7 @@ def test_resume_equals_uninterrupted(full_run, dataset, tmp_path):
     assert [(s["to_step"], s["closed"]) for s in info["sessions"]] == [(30, True), (40, True)]
 
 
-def test_extend_finished_run_and_refuse_other_config(full_run, tmp_path, caplog):
+def test_refuse_other_config_and_a_non_run_directory(full_run, tmp_path):
     cfg, run_dir = full_run
     copy = tmp_path / "copy"
     shutil.copytree(run_dir, copy)
@@ -125,13 +125,7 @@ def test_extend_finished_run_and_refuse_other_config(full_run, tmp_path, caplog)
         (tmp_path / "other").mkdir()
         (tmp_path / "other" / "notes.txt").write_text("mine")
         train(tiny_config(cfg.dataset_path, tmp_path / "other"))
-    # train.steps may grow: the finished run continues from its last checkpoint.
-    longer = tiny_config(cfg.dataset_path, copy, train=dict(steps=50))
-    with caplog.at_level(logging.INFO, logger="mjx_edp.run.setup"):
-        train(longer)
-    assert [r["step"] for r in read_metrics(copy)] == [10, 20, 30, 40, 50]
-    # the IQL locomotion preset's reward normalization reached the training data
-    assert re.search(r"rewards x [0-9.e+-]+ \(return_range\)", caplog.text)
+    # extending a finished run: test_resume_refuses_other_data_and_extends_a_finished_run
 
 
 def _forget_data_digest(run_dir):
@@ -142,9 +136,10 @@ def _forget_data_digest(run_dir):
     path.write_text(json.dumps(info))
 
 
-def test_resume_refuses_other_data(full_run, tmp_path):
+def test_resume_refuses_other_data_and_extends_a_finished_run(full_run, tmp_path, caplog):
     """Each session records a digest of its transitions; resuming on another sample of the
-    dataset (regenerated on another CPU) is refused before any file is touched."""
+    dataset (regenerated on another CPU) is refused before any file is touched. Without the
+    digest, the finished run is extended to a longer train.steps (one training for both)."""
     from mjx_edp.data.d4rl import qlearning_transitions
     from mjx_edp.data.dataset import prepare_for_training
     from mjx_edp.data.registry import load_flat
@@ -167,8 +162,12 @@ def test_resume_refuses_other_data(full_run, tmp_path):
         train(longer)
     assert {f: f.read_bytes() for f in copy.rglob("*") if f.is_file()} == before
     _forget_data_digest(copy)  # a run from before the digest: not checked
-    train(longer)
-    assert [r["step"] for r in read_metrics(copy)][-1] == 50
+    # train.steps may grow: the finished run continues from its last checkpoint.
+    with caplog.at_level(logging.INFO, logger="mjx_edp.run.setup"):
+        train(longer)
+    assert [r["step"] for r in read_metrics(copy)] == [10, 20, 30, 40, 50]
+    # the IQL locomotion preset's reward normalization reached the training data
+    assert re.search(r"rewards x [0-9.e+-]+ \(return_range\)", caplog.text)
 
 
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):

@@ -4,6 +4,9 @@ rolling the MuJoCo C env with random actions, and a tiny run configuration."""
 from __future__ import annotations
 
 import dataclasses
+import shutil
+import tempfile
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -19,9 +22,27 @@ from mjx_edp.run.config import (
     TrainSection,
 )
 
+_MADE: dict[tuple, Path] = {}  # (env_name, episodes, horizon, seed, reward_scale) -> a file
+
 
 def write_tiny_dataset(path, env_name="hopper", episodes=8, horizon=40, seed=0, reward_scale=1.0):
-    """Random-action episodes in D4RL's flat layout (terminals / timeouts kept apart)."""
+    """Random-action episodes in D4RL's flat layout (terminals / timeouts kept apart). A file of
+    the same arguments made before in this process is copied (rolling out the C env takes
+    seconds, and most test modules use the default dataset)."""
+    key = (env_name, episodes, horizon, seed, reward_scale)
+    path = Path(path)
+    if key in _MADE:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(_MADE[key], path)
+        return path
+    out = Path(_write_tiny_dataset(path, env_name, episodes, horizon, seed, reward_scale))
+    kept = Path(tempfile.mkdtemp(prefix="tiny-dataset-")) / out.name
+    shutil.copyfile(out, kept)
+    _MADE[key] = kept
+    return out
+
+
+def _write_tiny_dataset(path, env_name, episodes, horizon, seed, reward_scale):
     from mjx_edp.envs import make
 
     env = make(env_name, backend="c", episode_length=horizon)
@@ -54,13 +75,16 @@ def write_tiny_dataset(path, env_name="hopper", episodes=8, horizon=40, seed=0, 
 
 def tiny_config(dataset_path, run_dir, **sections) -> RunConfig:
     """A run that compiles and trains in seconds on CPU: IQL (no sampling in the TD target),
-    2 x 32 networks, chunks of 10 updates, 4 evaluation episodes of 20 steps, EAS over 4."""
+    2 x 32 networks, chunks of 10 updates, 4 evaluation episodes of 20 steps, EAS over 4 with a
+    3-step DPM-Solver chain. These are the sizes of tests/test_experiments.py's TINY too, so
+    that a run here and the experiment runner's run of one algorithm and seed count are the same
+    programs (compiled once per test session through the persistent compilation cache)."""
     cfg = RunConfig(
         env=EnvSection("hopper", episode_length=20),
         algo=AlgoSection("edp_iql", hidden=(32, 32), batch_size=32),
         train=TrainSection(steps=40, chunk=10),
         eval=EvalSection(every=20, episodes=4),
-        sampling=SamplingSection(num_candidates=4),
+        sampling=SamplingSection(num_candidates=4, nfe=3),
         dataset_path=None if dataset_path is None else str(dataset_path),
         run_dir=None if run_dir is None else str(run_dir),
         progress=False,

@@ -14,7 +14,8 @@ seed 0). Keys:
   out=DIR                                             sampling.FIELD=VALUE (repeatable)
 
 `eval.*` and `sampling.*` keys mean what they mean to `python -m mjx_edp.train`: the episodes of
-an evaluation, its physics (and here also `gymnasium`), the sampler.
+an evaluation, its physics (and here also `gymnasium`), the sampler; values are read with the same
+(Hydra's) grammar and checked by the same code.
 `sampling.FIELD=VALUE` evaluates with the runs' sampler changed (any field of the `sampling`
 section: `sampling.num_candidates=1` switches EAS off, `sampling.init_noise_scale=0`,
 `sampling.policy_scale=1.5`, `sampling.nfe=30`, `sampling.episode_noise=true` (the policy's noise
@@ -36,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from mjx_edp.run.checkpoint import CheckpointError
-from mjx_edp.run.config import ConfigError, SamplingSection
+from mjx_edp.run.config import ConfigError, SamplingSection, check_type, parse_override
 
 USAGE = __doc__.split("\n\n")[0]
 KEYS = ("run", "checkpoints", "eval.episodes", "eval.seed", "eval.backend", "gym_episodes", "out")
@@ -57,32 +58,38 @@ class EvalArgs:
     sampling: tuple[tuple[str, Any], ...] = ()  # sampling.* overrides, in the order given
 
 
-def _sampling_value(field: str, value: str):
-    kind = SAMPLING_FIELDS[field]
-    try:
-        if kind == "bool":
-            return {"true": True, "false": False}[value.lower()]
-        return {"int": int, "float": float}.get(kind, str)(value)
-    except (KeyError, ValueError):
-        raise ConfigError(f"sampling.{field}={value!r}: expected {kind}") from None
+def _arguments(argv: list[str]):
+    """(key, value as written, value) per argument, read as `python -m mjx_edp.train` reads its
+    own (`run.config.parse_override`)."""
+    for arg in argv:
+        if "=" not in arg:
+            raise ConfigError(f"argument {arg!r}: expected key=value; keys: {list(KEYS)}")
+        key, value = parse_override(arg)
+        yield key, arg.split("=", 1)[1], value
+
+
+def _integer(key: str, value, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{key}={value!r}: expected an integer")
+    if value < low:
+        raise ConfigError(f"{key}={value}: must be positive")
+    return value
 
 
 def parse(argv: list[str]) -> EvalArgs:
     runs, kw = [], {}
-    for arg in argv:
-        if "=" not in arg:
-            raise ConfigError(f"argument {arg!r}: expected key=value; keys: {list(KEYS)}")
-        key, value = arg.split("=", 1)
+    for key, text, value in _arguments(argv):
         if key.startswith("sampling."):
             field = key.split(".", 1)[1]
             if field not in SAMPLING_FIELDS:
                 raise ConfigError(f"unknown key {key!r}; sampling fields: {list(SAMPLING_FIELDS)}")
-            kw["sampling"] = kw.get("sampling", ()) + ((field, _sampling_value(field, value)),)
+            check_type(key, value, SAMPLING_FIELDS[field])  # as the training CLI checks it
+            kw["sampling"] = kw.get("sampling", ()) + ((field, value),)
             continue
         if key in RENAMED:
             raise ConfigError(
-                f"{key}={value}: the key is {RENAMED[key]} (as in python -m mjx_edp.train): "
-                f"write {RENAMED[key]}={value}"
+                f"{key}={text}: the key is {RENAMED[key]} (as in python -m mjx_edp.train): "
+                f"write {RENAMED[key]}={text}"
             )
         if key not in KEYS:
             raise ConfigError(
@@ -90,30 +97,23 @@ def parse(argv: list[str]) -> EvalArgs:
             )
         field = key.removeprefix("eval.")
         if key == "run":
-            runs.append(value)
+            runs.append(text)  # a path as written
         elif field in ("episodes", "seed", "gym_episodes"):
-            try:
-                kw[field] = int(value)
-            except ValueError:
-                raise ConfigError(f"{key}={value!r}: expected an integer") from None
-            if kw[field] < (0 if field == "seed" else 1):
-                raise ConfigError(f"{key}={value}: must be positive")
+            kw[field] = _integer(key, value, 0 if field == "seed" else 1)
         elif key == "checkpoints":
             if value in ("all", "last"):
                 kw[key] = value
             else:
-                try:
-                    kw[key] = tuple(int(s) for s in value.split(","))
-                except ValueError:
-                    raise ConfigError(
-                        f"checkpoints={value!r}: all, last, or comma-separated steps"
-                    ) from None
+                steps = value if isinstance(value, list) else [value]
+                if not all(isinstance(v, int) and not isinstance(v, bool) for v in steps):
+                    raise ConfigError(f"checkpoints={text!r}: all, last, or comma-separated steps")
+                kw[key] = tuple(steps)
         elif field == "backend":
             if value not in ("auto", "mjx", "c", "gymnasium"):
-                raise ConfigError(f"{key}={value!r}: choose auto, mjx, c or gymnasium")
+                raise ConfigError(f"{key}={text!r}: choose auto, mjx, c or gymnasium")
             kw[field] = value
         else:
-            kw[key] = value
+            kw[key] = text
     if not runs:
         raise ConfigError("give at least one run=DIR")
     return EvalArgs(tuple(runs), **kw)

@@ -15,7 +15,8 @@
 TABLE: locomotion | antmaze | table6 | ablations | all (`mjx_edp.experiments.tables`). `run`
 trains / evaluates every cell not yet summarised, one after another, resuming an interrupted
 run; `--dry-run` only prints what it would do. `--set` overrides any RunConfig key for every
-cell (`--set train.chunk=500 --set algo.hidden=[64,64]`), recorded in the summaries.
+cell (`--set train.chunk=500 --set algo.hidden=[64,64]`; values read as the training CLI reads
+them), recorded in the summaries.
 `--time-budget` ends a command with a wall-clock limit cleanly: no cell starts after it, and a
 training run stops right after its next checkpoint, so the same command resumes there; with
 `--stop-early` (run directories on a scratch disk that does not outlive the command) it stops
@@ -158,14 +159,14 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _settings(args):
-    from mjx_edp.experiments.runner import ExperimentError, Settings, as_json
+    from mjx_edp.experiments.runner import ExperimentError, Settings
+    from mjx_edp.run.config import parse_override
 
     overrides = []
     for item in args.overrides:
         if "=" not in item:
             raise ExperimentError(f"--set {item!r}: expected KEY=VALUE")
-        key, value = item.split("=", 1)
-        overrides.append((key, as_json(value)))
+        overrides.append(parse_override(item))  # the training CLI's value grammar
     for name in ("steps", "seeds", "episodes", "eval_every", "final_episodes"):
         v = getattr(args, name)
         if v is not None and v <= 0:

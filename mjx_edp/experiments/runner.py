@@ -932,11 +932,3 @@ def describe_plan(steps: list[tuple[Cell, Status]], s: Settings | None = None) -
         line = f"  [{i}/{len(steps)}] {cell.table}/{cell.key}: {st.action} ({st.detail})"
         lines.append(line + shared)
     return "\n".join(lines)
-
-
-def as_json(value: str) -> Any:
-    """A --set value: JSON when it parses (numbers, lists, true/null), else the string."""
-    try:
-        return json.loads(value)
-    except json.JSONDecodeError:
-        return value

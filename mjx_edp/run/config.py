@@ -325,6 +325,24 @@ def fitting_chunk(chunk: int, intervals) -> int:
     return best
 
 
+def parse_override(arg: str) -> tuple[str, Any]:
+    """`key=value` -> (key, value), read with Hydra's override grammar: what the training CLI
+    does with its arguments, so `true`, `1e-3`, `null`, `[64,64]` and quoting mean the same in
+    every CLI (`python -m mjx_edp.eval`, the experiments runner's `--set`). `a,b` (Hydra's sweep
+    form) is the list [a, b] here."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import OverrideParseException
+
+    try:
+        (o,) = OverridesParser.create().parse_overrides([arg])
+    except OverrideParseException as e:
+        why = [x for x in str(e).splitlines() if x.strip() and not x.startswith(("Error", "See"))]
+        raise ConfigError(f"argument {arg!r}: {'; '.join(why) or 'not key=value'}") from None
+    if o.type.name != "CHANGE" or o.package is not None:
+        raise ConfigError(f"argument {arg!r}: write key=value, without + or ~")
+    return o.key_or_group, list(o.sweep_iterator()) if o.is_sweep_override() else o.value()
+
+
 def _choice(key: str, value: Any, valid) -> None:
     if value not in valid:
         raise ConfigError(f"{key}={value!r} is not valid; choose from {list(valid)}")
@@ -355,7 +373,7 @@ def _build(cls, tree: dict[str, Any] | None, prefix: str):
         elif name == "overrides":
             kw[name] = dict(value or {})
         else:
-            _check_type(f"{prefix}{name}", value, fields[name].type)
+            check_type(f"{prefix}{name}", value, fields[name].type)
             kw[name] = value
     return cls(**kw)
 
@@ -363,7 +381,7 @@ def _build(cls, tree: dict[str, Any] | None, prefix: str):
 _TYPES = {"int": int, "float": (int, float), "str": str, "bool": bool}
 
 
-def _check_type(key: str, value: Any, annotation: str) -> None:
+def check_type(key: str, value: Any, annotation: str) -> None:
     """The scalar annotations used above ("int", "float | None", ...), checked at the boundary."""
     names = [a.strip() for a in str(annotation).split("|")]
     if value is None:
