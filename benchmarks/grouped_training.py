@@ -71,7 +71,7 @@ def random_dataset(rng: np.random.Generator, n: int) -> Transitions:
 
 
 def time_program(cfg, agent, datasets: list[Transitions], chunks: int) -> dict:
-    """Compile and time one `Layout`'s train chunk (the one `train_cells` runs); `cfg`: one
+    """Compile and time one `Layout`'s train chunk (the one `train_group` runs); `cfg`: one
     `RunConfig` for every cell, or one per cell."""
     cfgs = tuple(cfg) if isinstance(cfg, list) else (cfg,) * len(datasets)
     cfg = cfgs[0]

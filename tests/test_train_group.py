@@ -1,4 +1,4 @@
-"""Several datasets of one env in one compiled program (`train_cells`): each cell's run
+"""Several datasets of one env in one compiled program (`train_group`): each cell's run
 directory equals its solo run's (metrics, every checkpoint leaf) to float32 rounding (`group.py`
 says why not bit for bit); run_info names the runs that shared the program; a killed group
 resumes together (bit for bit), a cell of it resumes alone, and cells that cannot share a program
@@ -20,7 +20,7 @@ from mjx_edp.run import checkpoint as ck
 from mjx_edp.run.config import ConfigError
 from mjx_edp.run.sinks import read_metrics
 from mjx_edp.train import group
-from mjx_edp.train.loop import train, train_cells
+from mjx_edp.train.loop import train, train_group
 
 
 class _Kill(Exception):
@@ -65,7 +65,7 @@ def runs(tmp_path_factory):
         ]
 
     solo = [train(c) for c in cfgs("solo")]
-    grouped = train_cells(cfgs("group"))
+    grouped = train_group(cfgs("group"))
     return root, cfgs, solo, grouped
 
 
@@ -104,11 +104,11 @@ def test_run_info_names_the_runs_that_shared_the_program(runs):
     _, _, solo, grouped = runs
     for g, other in ((grouped[0], grouped[1]), (grouped[1], grouped[0])):
         s = json.loads((g / "run_info.json").read_text())["sessions"][-1]
-        assert s["runs_in_program"] == 4 and s["cells_in_program"] == 2
+        assert s["runs_in_program"] == 4 and s["members_in_program"] == 2
         assert s["shared_with"] == [str(other)]
         assert s["parallel"]["eval"]["mesh"]["seeds"] == 1  # one CPU device
     s = json.loads((solo[0] / "run_info.json").read_text())["sessions"][-1]
-    assert (s["runs_in_program"], s["cells_in_program"], s["shared_with"]) == (2, 1, [])
+    assert (s["runs_in_program"], s["members_in_program"], s["shared_with"]) == (2, 1, [])
 
 
 def test_group_resumes_together_and_a_cell_resumes_alone(runs):
@@ -120,10 +120,10 @@ def test_group_resumes_together_and_a_cell_resumes_alone(runs):
 
     killed = cfgs("killed")
     with pytest.raises(_Kill):
-        train_cells(killed, on_chunk=kill_at_30)
+        train_group(killed, on_chunk=kill_at_30)
     for c in killed:
         shutil.copytree(c.run_dir, f"{c.run_dir}-alone")
-    for g, again in zip(grouped, train_cells(killed), strict=True):  # the same command again
+    for g, again in zip(grouped, train_group(killed), strict=True):  # the same command again
         _same_run(g, again, exact=True)
         info = json.loads((again / "run_info.json").read_text())
         assert [x["from_step"] for x in info["sessions"]] == [0, 20]
@@ -133,7 +133,7 @@ def test_group_resumes_together_and_a_cell_resumes_alone(runs):
     _same_run(solo[0], train(alone[0]), exact=False)
     # Now the two cells' last checkpoints differ (40 and 20): not one program.
     with pytest.raises(ConfigError, match="resume from one step.*at 40.*at 20"):
-        train_cells(alone)
+        train_group(alone)
     assert ck.Checkpointer(alone[1].run_dir, read_only=True).steps() == [20]  # untouched
 
 
@@ -141,9 +141,9 @@ def test_cells_that_differ_are_refused(runs):
     root, cfgs, *_ = runs
     a, b = cfgs("refused")
     with pytest.raises(ConfigError, match="cannot share one program.*num_seeds: 2 -> 1"):
-        train_cells([a, tiny_config(b.dataset_path, b.run_dir, algo={"name": "td3bc"})])
+        train_group([a, tiny_config(b.dataset_path, b.run_dir, algo={"name": "td3bc"})])
     with pytest.raises(ConfigError, match="own run directories"):
-        train_cells([a, tiny_config(b.dataset_path, a.run_dir, algo={"name": "td3bc"},
+        train_group([a, tiny_config(b.dataset_path, a.run_dir, algo={"name": "td3bc"},
                                     num_seeds=2)])  # fmt: skip
     assert not (root / "refused").exists()  # nothing written
 
@@ -176,7 +176,7 @@ def test_edp_td3_and_diffusion_bc_are_one_program_the_other_edp_algorithms_not(t
                           "overrides": {"lr": 1e-4}}, num_seeds=2).resolve()  # fmt: skip
     assert group.program_identity(with_lr) != group.program_identity(cfgs[0])
     layout = group.Layout(tuple(cfgs))
-    assert layout.cell_etas == (1.0, 0.0) and layout.etas.tolist() == [1, 1, 0, 0]
+    assert layout.member_etas == (1.0, 0.0) and layout.etas.tolist() == [1, 1, 0, 0]
     assert group.Layout((cfgs[1], cfgs[1])).etas is None  # one eta: the config's constant
     # what the report's "Still to run" gives one selection
     from mjx_edp.experiments.report import SHARED_PROGRAM
@@ -224,16 +224,16 @@ def test_edp_td3_and_diffusion_bc_share_one_program_run_for_run(tmp_path):
             make_train(c, setup.build_agent(c), *dims), solo.init_args([stats[d]]),
             solo.data([sets[d]], whole),
         )  # fmt: skip
-        mine = layout.cell_metrics(metrics, d)
+        mine = layout.member_metrics(metrics, d)
         solo_metrics = jax.device_get(solo_metrics)
         assert solo_metrics.pop("finite")
         assert sorted(mine) == sorted(solo_metrics)
         for k in mine:
             np.testing.assert_allclose(mine[k], solo_metrics[k], rtol=1e-5, atol=1e-6)
-        leaves = jax.tree.leaves(layout.cell_state(ts, d).agent)
+        leaves = jax.tree.leaves(layout.member_state(ts, d).agent)
         solo_leaves = jax.tree.leaves(solo_ts.agent)
         assert len(leaves) == len(solo_leaves) > 10
         for x, y in zip(leaves, solo_leaves, strict=True):
             np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
-    assert "train/pi_loss" in layout.cell_metrics(metrics, 0)
-    assert not set(edp.IMPROVEMENT_METRICS) & set(layout.cell_metrics(metrics, 1))
+    assert "train/pi_loss" in layout.member_metrics(metrics, 0)
+    assert not set(edp.IMPROVEMENT_METRICS) & set(layout.member_metrics(metrics, 1))

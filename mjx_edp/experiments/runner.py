@@ -12,7 +12,7 @@ training cell, from that run's checkpoints.
 Several datasets of one env in one program (`Settings.group_datasets`, on by default where JAX
 runs on an accelerator): the training cells that will train now and can share a compiled program
 (one env and maze, update and configuration: `mjx_edp.train.group.program_identity`) and
-resume from the same checkpoint step train together (`mjx_edp.train.loop.train_cells`), each in
+resume from the same checkpoint step train together (`mjx_edp.train.loop.train_group`), each in
 its own run directory as a solo run writes it; finished cells are not in any group. A cell whose
 last checkpoint differs from the others' (a solo run's, or a kill between the group's saves)
 trains in a group of its own step. A group whose run diverges drops the diverged cells (reported)
@@ -560,7 +560,7 @@ def _run_cells(cells: tuple[Cell, ...], s: Settings, on_chunk, deadline: float |
 def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | None) -> list[Path]:
     """Train the cells (one program) unless finished, then write each one's summary."""
     from mjx_edp.run.setup import eval_sampling
-    from mjx_edp.train.loop import train_cells
+    from mjx_edp.train.loop import train_group
 
     cfgs = [train_config(c, s) for c in cells]
     # A finished run is not compiled again.
@@ -584,7 +584,7 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
             ahead = _CompileAhead(cfgs, s.final_episodes, s.one_sample)
             ahead.start()
         try:
-            train_cells(group, on_chunk=hook)
+            train_group(group, on_chunk=hook)
         except BaseException:
             if ahead is not None:
                 ahead.stopped.set()  # a daemon: it ends with the process if mid-compile

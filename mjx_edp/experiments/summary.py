@@ -121,7 +121,10 @@ def train_cost(run_dir: Path, deferred: dict | None = None) -> dict[str, Any]:
     seconds = session_seconds(sessions, rows)
     run_s = sum(seconds)
     compile_s = sum(sum(s.get("compile_s", {}).values()) for s in sessions)
-    cells = [max(1, int(s.get("cells_in_program") or 1)) for s in sessions]
+    # run directories that shared each session's program ("cells_in_program" in older runs)
+    cells = [
+        max(1, int(s.get("members_in_program") or s.get("cells_in_program") or 1)) for s in sessions
+    ]
     run_share = sum(t / n for t, n in zip(seconds, cells, strict=True))
     compile_share = sum(
         sum(s.get("compile_s", {}).values()) / n for s, n in zip(sessions, cells, strict=True)

@@ -1,31 +1,32 @@
 """Several runs in one compiled program (a whole row of a results table at once): the datasets of
-one env, trained with one algorithm and one configuration. Each dataset is a *cell*; its seeds
-and those of the other cells lie on one flat run axis (cells x seeds, cell-major) that the
-program `vmap`s over, as a solo run's program does over its seeds; the devices split that axis.
+one env, trained with one algorithm and one configuration. Each dataset's run is a *member* of
+the group; its seeds and those of the other members lie on one flat run axis (members x seeds,
+member-major) that the program `vmap`s over, as a solo run's program does over its seeds; the
+devices split that axis.
 
 A run of a group is its solo run to float32 rounding, not bit for bit: its ops are the same, but
 XLA:CPU orders some batch reductions (the bias gradients, sums over the batch rows) by the size of
 the run axis, as it does for a solo run with more seeds (seed 0 of 4 seeds vs of 2 seeds differs
 in the last bits too). `tests/test_train_group.py` checks allclose (as for 1 vs N devices).
 
-- Data: the cells' datasets end to end in one on-device `Transitions` (no padding to the largest),
+- Data: the members' datasets end to end in one on-device `Transitions` (no padding to the largest),
   each run with its dataset's first row and size (`DatasetRows`). `sample_rows` draws
   `randint(0, size)` as `sample_batch` does over a whole dataset and shifts it to those rows, so
   with the same keys a run trains on the batches of its solo run.
 - State: a `TrainState` whose agent states and keys carry the run axis, normalizer stats one row
-  per cell (each dataset's own: TD3+BC normalizes), and one shared step. `Layout.cell_state(ts,
-  d)` is cell d's part in the layout of a solo run's state: what its own checkpoints hold, so a
-  cell can resume alone, and cells' checkpoints stack back into a group (`Layout.stack_states`).
-- Evaluation: one env for all cells, so all runs are the policy axis of one compiled evaluation.
+  per member (each dataset's own: TD3+BC normalizes), and one shared step. `Layout.member_state(ts,
+  d)` is member d's part in the layout of a solo run's state: what its own checkpoints hold, so a
+  member can resume alone, and members' checkpoints stack back into a group (`Layout.stack_states`).
+- Evaluation: one env for all members, so all runs are the policy axis of one compiled evaluation.
 - Algorithms of one update ("several algorithms of one shape"): EDP-TD3 and diffusion BC are
   `edp.update` with other loss weights (eta 1 / 0, Table 3), so they share a program, eta a
   per-run traced value (`Layout.etas`; `agent_identity` leaves it out where the agent's spec has
   `traced_eta`). A diffusion BC run then computes the improvement term it multiplies by zero
-  (its solo program skips it), and logs what its solo run logs (`cell_metrics` drops the spec's
+  (its solo program skips it), and logs what its solo run logs (`member_metrics` drops the spec's
   `eta_metrics`). EDP-CRR / IQL are other computations (CRR's sampled baseline, IQL's V):
   separate programs.
 
-A `Layout` of one cell is a solo run: `program.make_train`'s program as it is.
+A `Layout` of one member is a solo run: `program.make_train`'s program as it is.
 """
 
 from __future__ import annotations
@@ -51,9 +52,9 @@ from mjx_edp.train.program import after_chunk, make_run_fns, make_train
 
 @struct.dataclass
 class DatasetRows:
-    """One cell's dataset inside the group's: `rows[start:start + size]`."""
+    """One member's dataset inside the group's: `rows[start:start + size]`."""
 
-    rows: Transitions  # every cell's dataset, end to end (shared by the runs, not vmapped)
+    rows: Transitions  # every member's dataset, end to end (shared by the runs, not vmapped)
     start: jax.Array  # int32: () for one run, (runs,) for the program
     size: jax.Array
 
@@ -62,7 +63,7 @@ DATA_AXES = DatasetRows(rows=None, start=0, size=0)
 
 
 def sample_rows(data: DatasetRows, key: jax.Array, batch_size: int) -> Transitions:
-    """`sample_batch` over the cell's own rows: the same integer draw, shifted by `start`."""
+    """`sample_batch` over the member's own rows: the same integer draw, shifted by `start`."""
     idx = data.start + jax.random.randint(key, (batch_size,), 0, data.size)
     return jax.tree.map(lambda x: jnp.take(x, idx, axis=0), data.rows)
 
@@ -83,8 +84,8 @@ def concat_datasets(datasets: list[Transitions], seeds: int = 1) -> DatasetRows:
 def make_group_train(
     cfg: RunConfig, agent: Agent, obs_dim: int, act_dim: int, etas: np.ndarray | None = None
 ):
-    """`make_train` for several cells: `init(keys, means, stds)` with one key and normalizer
-    row per cell (each cell's seeds split from its key as a solo run's are), and
+    """`make_train` for several members: `init(keys, means, stds)` with one key and normalizer
+    row per member (each member's seeds split from its key as a solo run's are), and
     `train_chunk(state, rows)` over every run at once; `etas` (runs,): each run's loss weight,
     traced (the `eta` of an update whose spec has `traced_eta`), or None for the config's."""
     init_one, chunk_one = make_run_fns(cfg, agent, obs_dim, act_dim, sample_rows)
@@ -107,7 +108,7 @@ def make_group_train(
 
 
 def program_identity(cfg: RunConfig) -> dict:
-    """What cells must share to be one program: all but the dataset, the seed, where the run lives
+    """What members must share to be one program: all but the dataset, the seed, where the run lives
     and how it is shown; the maze (ant-maze datasets of two mazes are two envs); and of the
     algorithm, what `agent_identity` keeps."""
     d = cfg.to_dict()
@@ -131,7 +132,7 @@ def check_group(cfgs: list[RunConfig]) -> None:
 
 @dataclasses.dataclass(frozen=True)
 class Layout:
-    """Where each cell's part of the program's state, data, metrics and evaluation lies."""
+    """Where each member's part of the program's state, data, metrics and evaluation lies."""
 
     cfgs: tuple[RunConfig, ...]
 
@@ -141,12 +142,12 @@ class Layout:
 
     @property
     def runs(self) -> int:
-        """Training runs (cells x seeds) in the program."""
+        """Training runs (members x seeds) in the program."""
         return len(self.cfgs) * self.cfgs[0].num_seeds
 
     @functools.cached_property
-    def cell_etas(self) -> tuple[float, ...] | None:
-        """Each cell's loss weight eta where the cells' differ (EDP-TD3 with diffusion BC), else
+    def member_etas(self) -> tuple[float, ...] | None:
+        """Each member's loss weight eta where the members' differ (EDP-TD3 with diffusion BC), else
         None: the program has the config's eta as a constant."""
         if not self.stacked:
             return None
@@ -156,10 +157,10 @@ class Layout:
 
     @property
     def etas(self) -> np.ndarray | None:
-        """`cell_etas` per run (cell-major, as the run axis)."""
-        if self.cell_etas is None:
+        """`member_etas` per run (member-major, as the run axis)."""
+        if self.member_etas is None:
             return None
-        return np.repeat(np.asarray(self.cell_etas, np.float32), self.cfgs[0].num_seeds)
+        return np.repeat(np.asarray(self.member_etas, np.float32), self.cfgs[0].num_seeds)
 
     def make_train(self, agent: Agent, obs_dim: int, act_dim: int):
         if not self.stacked:
@@ -188,7 +189,7 @@ class Layout:
         seeds = self.cfgs[0].num_seeds
         return slice(d * seeds, (d + 1) * seeds)
 
-    def cell_state(self, ts: TrainState, d: int) -> TrainState:
+    def member_state(self, ts: TrainState, d: int) -> TrainState:
         if not self.stacked:
             return ts
         runs = self._runs_of(d)
@@ -209,17 +210,17 @@ class Layout:
             obs_std=jnp.stack([s.obs_std for s in states]),
         )
 
-    def cell_result(self, result: dict, d: int) -> dict:
+    def member_result(self, result: dict, d: int) -> dict:
         """Cell d's (seeds, episodes) evaluation arrays out of the program's (runs, episodes)."""
         if not self.stacked:
             return result
         return {k: np.asarray(v)[self._runs_of(d)] for k, v in result.items()}
 
-    def cell_metrics(self, metrics: dict, d: int) -> dict:
+    def member_metrics(self, metrics: dict, d: int) -> dict:
         """Cell d's training metrics, as its solo run logs them (diffusion BC: no improvement
         term's)."""
         if not self.stacked:
             return metrics
-        zero_eta = self.cell_etas and self.cell_etas[d] == 0.0
+        zero_eta = self.member_etas and self.member_etas[d] == 0.0
         skip = agent_spec(self.cfgs[d].algo.name).eta_metrics if zero_eta else ()
         return {k: np.asarray(v)[self._runs_of(d)] for k, v in metrics.items() if k not in skip}

@@ -1,7 +1,7 @@
 """The training run: Python steps compiled chunks, logs, evaluates and checkpoints; nothing else.
 
     run_dir = train(RunConfig(...))
-    run_dirs = train_cells([cfg_a, cfg_b, ...])  # several datasets of one env: one program
+    run_dirs = train_group([cfg_a, cfg_b, ...])  # several datasets of one env: one program
 
 Order of one iteration: one compiled chunk of `train.chunk` updates for every seed (vmap) ->
 train metrics -> (every `eval.every`) one compiled evaluation of all seeds x episodes -> (every
@@ -15,12 +15,12 @@ runs the same command (`parallel.coordinator_address/num_processes/process_id`, 
 `parallel.distributed=true` where JAX detects them) with one shared `run_dir`; process 0 writes
 the run's files, every process takes part in checkpoints.
 
-Several runs in one program (`train_cells`, `group.py`): the datasets of one env trained with one
+Several runs in one program (`train_group`, `group.py`): the datasets of one env trained with one
 configuration (or EDP-TD3 with diffusion BC: one update, eta per run), under one more `vmap`.
 Each keeps its own run directory (`record.RunRecord`), written as a run of its own writes it,
 and its own checkpoints, so it can resume alone; run_info.json's sessions name the runs that
-shared the program (`shared_with`, `runs_in_program` = cells x seeds). Evaluation is one
-compiled program over every cell's seeds.
+shared the program (`shared_with`, `runs_in_program` = members x seeds). Evaluation is one
+compiled program over every member's seeds.
 """
 
 from __future__ import annotations
@@ -74,16 +74,16 @@ def _timed_compile(jitted, *args):
 def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> Path:
     """Run (or resume) training for a config; returns the run directory. `on_chunk(step)` is
     called after every chunk's metrics are written (tests use it to interrupt a run)."""
-    return train_cells([cfg], on_chunk=on_chunk)[0]
+    return train_group([cfg], on_chunk=on_chunk)[0]
 
 
-def train_cells(
+def train_group(
     cfgs: list[RunConfig], *, on_chunk: Callable[[int], None] | None = None
 ) -> list[Path]:
-    """Train several runs ("cells") in one compiled program, each in its own run directory as
-    `train` writes it; returns the run directories. The cells must differ only in dataset, seed
-    and run directory (`group.program_identity`: one env, update and configuration; EDP's loss
-    weight eta may differ, a traced per-run value: EDP-TD3 with diffusion BC). They
+    """Train several runs (a group's members) in one compiled program, each in its own run
+    directory as `train` writes it; returns the run directories. The members must differ only in
+    dataset, seed and run directory (`group.program_identity`: one env, update and configuration;
+    EDP's loss weight eta may differ, a traced per-run value: EDP-TD3 with diffusion BC). They
     start together, or resume together from one step: if their last checkpoints differ, this
     refuses (`ConfigError`); run them apart (each resumes alone), or in groups of one step."""
     p = cfgs[0].parallel
@@ -111,12 +111,12 @@ def train_cells(
         if c.dataset is None:
             cfgs[i] = dataclasses.replace(c, dataset=label)
     check_group(cfgs)
-    cfg = cfgs[0]  # what the cells share
+    cfg = cfgs[0]  # what the members share
     layout = Layout(tuple(cfgs))
     env = build_env(cfg)  # after the label: an ant-maze file names its maze
     if (int(env.observation_size), int(env.action_size)) != (obs_dim, act_dim):
         raise ConfigError(f"env {cfg.env.name} has shapes {env.observation_size}/{env.action_size}")
-    # Runs (every cell's seeds) split over the devices; the data and the scalars on every one.
+    # Runs (every member's seeds) split over the devices; the data and the scalars on every one.
     try:
         mesh = parallel.make_mesh(layout.runs, devices=p.devices)
         eval_mesh = parallel.make_mesh(layout.runs, cfg.eval.episodes, devices=p.devices)
@@ -142,7 +142,7 @@ def train_cells(
     init_args = layout.init_args([obs_stats(t) for t in datasets])
     ts = jax.jit(init, out_shardings=ts_sharding)(*init_args)
     if resume_step is not None:
-        states = [r.restore(resume_step, layout.cell_state(ts, d)) for d, r in enumerate(records)]
+        states = [r.restore(resume_step, layout.member_state(ts, d)) for d, r in enumerate(records)]
         ts = jax.device_put(layout.stack_states(states), ts_sharding)
         log.info(
             "resuming %s from step %d", ", ".join(str(r.run_dir) for r in records), resume_step
@@ -180,9 +180,9 @@ def train_cells(
         "eval_sampling": dataclasses.asdict(sampling) if sampling else None,
         "eval_backend": cfg.eval.backend,
         "parallel": {"train": parallel.describe(mesh), "eval": parallel.describe(eval_mesh)},
-        # Runs that shared this program and its devices: cells x seeds, and the other cells.
+        # Runs that shared this program and its devices: members x seeds, and the other members.
         "runs_in_program": layout.runs,
-        "cells_in_program": len(records),
+        "members_in_program": len(records),
     }
     for r, digest in zip(records, digests, strict=True):
         others = [str(o.run_dir) for o in records if o is not r]
@@ -203,7 +203,7 @@ def train_cells(
         dt = time.perf_counter() - t
         env_steps = float(np.sum(result["lengths"]))
         return [
-            r.eval_row(layout.cell_result(result, d), step, dt, env_steps)
+            r.eval_row(layout.member_result(result, d), step, dt, env_steps)
             for d, r in enumerate(records)
         ]
 
@@ -228,7 +228,7 @@ def train_cells(
             rows = [
                 {
                     _ns("train", k): float(np.mean(v))
-                    for k, v in layout.cell_metrics(metrics, d).items()
+                    for k, v in layout.member_metrics(metrics, d).items()
                 }
                 for d in range(len(records))
             ]
@@ -242,7 +242,7 @@ def train_cells(
                 r.write(step, row)
             if step % ckpt_every == 0 or step == cfg.train.steps:
                 for d, r in enumerate(records):
-                    r.save(step, layout.cell_state(ts, d), obs_dim, act_dim)
+                    r.save(step, layout.member_state(ts, d), obs_dim, act_dim)
                 for r in records:
                     r.progress(step, time.perf_counter() - t0)
             if bar is not None:
@@ -265,7 +265,7 @@ def train_cells(
 def _choose_run_dirs(
     cfgs: list[RunConfig], digests: list[str]
 ) -> list[tuple[Path, bool, int | None]]:
-    """(run directory, resuming?, step to resume from) of every cell, checked before any file
+    """(run directory, resuming?, step to resume from) of every member, checked before any file
     is written: distinct directories, a resumed run on the data it trained on (`digests`,
     `setup.data_digest`), and one resume step for all."""
     chosen = []
@@ -275,12 +275,12 @@ def _choose_run_dirs(
         chosen.append((path, resuming, ck.latest_step(path) if resuming else None))
     paths = [str(p.resolve()) for p, _, _ in chosen]
     if len(set(paths)) < len(paths):
-        raise ConfigError(f"cells of one program need their own run directories, got {paths}")
+        raise ConfigError(f"members of one program need their own run directories, got {paths}")
     steps = {s for _, _, s in chosen}
     if len(steps) > 1:
         at = ", ".join(f"{p} at {'none' if s is None else s}" for p, _, s in chosen)
         raise ConfigError(
-            f"cells of one program resume from one step, but their last checkpoints differ "
+            f"members of one program resume from one step, but their last checkpoints differ "
             f"({at}); run them apart (each resumes alone) or in groups whose steps agree"
         )
     return chosen
@@ -291,7 +291,7 @@ def _diverged(layout: Layout, records, metrics: dict, step: int) -> TrainingDive
     good checkpoint (prefixed by the run's directory name when several runs share the program)."""
     why, dirs = [], []
     for d, r in enumerate(records):
-        m = layout.cell_metrics(metrics, d)
+        m = layout.member_metrics(metrics, d)
         bad = [k for k, v in m.items() if not np.all(np.isfinite(v))]
         if not bad:
             continue
@@ -321,10 +321,10 @@ def _ns(space: str, key: str) -> str:
     return key if key.startswith(space + "/") else f"{space}/{key}"
 
 
-def _progress(cfg: RunConfig, step: int, cells: int):
+def _progress(cfg: RunConfig, step: int, members: int):
     if not cfg.progress:
         return None
     from tqdm import tqdm
 
-    desc = cfg.dataset if cells == 1 else f"{cfg.dataset} +{cells - 1} cells"
+    desc = cfg.dataset if members == 1 else f"{cfg.dataset} +{members - 1} more"
     return tqdm(total=cfg.train.steps, initial=step, unit="it", desc=desc, smoothing=0.3)
