@@ -168,6 +168,12 @@ def test_resume_refuses_other_data_and_extends_a_finished_run(full_run, tmp_path
     assert [r["step"] for r in read_metrics(copy)] == [10, 20, 30, 40, 50]
     # the IQL locomotion preset's reward normalization reached the training data
     assert re.search(r"rewards x [0-9.e+-]+ \(return_range\)", caplog.text)
+    # One more session of the same shapes in this process: its evaluation program is the one
+    # compiled (or reused) just above, not compiled again.
+    train(tiny_config(cfg.dataset_path, copy, train=dict(steps=60)))
+    sessions = json.loads((copy / "run_info.json").read_text())["sessions"]
+    assert sessions[-1]["compile_s"]["evaluate"] == 0.0 and len(sessions) == 3
+    assert [r["step"] for r in read_metrics(copy)][-1] == 60
 
 
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):

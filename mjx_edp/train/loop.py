@@ -26,6 +26,7 @@ compiled program over every member's seeds.
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import time
 from collections.abc import Callable
@@ -35,6 +36,7 @@ import jax
 import numpy as np
 
 from mjx_edp import parallel
+from mjx_edp.eval.batch import program_key
 from mjx_edp.eval.evaluator import make_evaluator, over_policies
 from mjx_edp.run import checkpoint as ck
 from mjx_edp.run import rundir, runinfo
@@ -69,6 +71,45 @@ def _timed_compile(jitted, *args):
     t0 = time.perf_counter()
     compiled = jitted.lower(*args).compile()
     return compiled, time.perf_counter() - t0
+
+
+# The evaluation programs this process compiled, by what they are made of. On CPU the program
+# calls MuJoCo C through a host callback, which keeps it out of JAX's persistent compilation
+# cache; a second run of one shape in a process (a resume, a sweep in a notebook) reuses it.
+_EVALUATORS: dict[str, Callable] = {}
+_KEEP_EVALUATORS = 8
+
+
+def _compiled_evaluator(cfg: RunConfig, make, mesh, args) -> tuple[Callable, float]:
+    """The compiled evaluation program of `make()` for `args`, and the seconds spent compiling it
+    (0 when this process already had it). The key is everything the program is made of: the
+    env, the agent's update and config, the whole sampler (every field is a compile-time
+    constant here), the evaluator's settings, the devices and the arguments' avals."""
+    avals = jax.tree.map(lambda x: (tuple(x.shape), str(x.dtype), str(x.sharding)), args)
+    key = (
+        json.dumps(
+            [
+                program_key(cfg),
+                cfg.to_dict()["env"],
+                cfg.to_dict()["sampling"],
+                [cfg.eval.episodes, cfg.eval.policy_block, cfg.eval.compact, cfg.eval.backend],
+                [str(d) for d in mesh.devices.flat],
+                dict(mesh.shape),
+            ],
+            sort_keys=True,
+            default=str,
+        )
+        + str(jax.tree.structure(avals))
+        + str(jax.tree.leaves(avals))
+    )
+    if key in _EVALUATORS:
+        _EVALUATORS[key] = _EVALUATORS.pop(key)  # the most recently used is kept longest
+        return _EVALUATORS[key], 0.0
+    compiled, seconds = _timed_compile(over_policies(make(), mesh), *args)
+    if len(_EVALUATORS) >= _KEEP_EVALUATORS:
+        _EVALUATORS.pop(next(iter(_EVALUATORS)))
+    _EVALUATORS[key] = compiled
+    return compiled, seconds
 
 
 def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> Path:
@@ -150,15 +191,17 @@ def train_group(
     for r in records:
         r.open_sink(resume_step)
 
-    evaluate = make_evaluator(
-        env,
-        agent.act,
-        sampling,
-        cfg.eval.episodes,
-        policy_block=cfg.eval.policy_block,
-        mesh=eval_mesh,
-        compact=cfg.eval.compact,
-    )
+    def evaluate():
+        return make_evaluator(
+            env,
+            agent.act,
+            sampling,
+            cfg.eval.episodes,
+            policy_block=cfg.eval.policy_block,
+            mesh=eval_mesh,
+            compact=cfg.eval.compact,
+        )
+
     jit_chunk = jax.jit(
         train_chunk, in_shardings=(ts_sharding, whole), out_shardings=(ts_sharding, whole)
     )
@@ -171,7 +214,7 @@ def train_group(
     deferred = cfg.eval.deferred  # checkpoints only; evaluated after training
     eval_fn, t_eval = None, 0.0
     if not deferred:
-        eval_fn, t_eval = _timed_compile(over_policies(evaluate, eval_mesh), *eval_args(0))
+        eval_fn, t_eval = _compiled_evaluator(cfg, evaluate, eval_mesh, eval_args(0))
     session = {
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "from_step": int(ts.step),
