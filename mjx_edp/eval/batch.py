@@ -144,11 +144,11 @@ def _group_programs(runs: list[RunCheckpoints], seed: int | None):
         yield idx, cfg, act, sampling, states, keys, sizes, sorted(set(knobs))
 
 
-# Evaluation programs compiled before their checkpoints exist (`precompile`), by `_program_id`.
+# Evaluation programs compiled before their checkpoints exist (`precompile`), by `program_id`.
 _AHEAD: dict[str, Callable] = {}
 
 
-def _program_id(cfg, knobs, episodes, record_xy, backend, devices, states, keys) -> str:
+def program_id(cfg, knobs, episodes, record_xy, backend, devices, states, keys) -> str:
     """Everything one evaluation program is made from: the group's `program_key`, the knobs it
     compiles in, the evaluator's settings, and the arguments' structure, shapes and dtypes."""
     avals = jax.tree.map(lambda x: (tuple(x.shape), str(x.dtype)), (states, keys))
@@ -170,7 +170,7 @@ def precompile(
     trains) stand in for the real ones. Seconds spent."""
     t = time.perf_counter()
     for _, cfg, act, sampling, states, keys, _, knobs in _group_programs(runs, seed):
-        pid = _program_id(cfg, knobs, episodes, record_xy, backend, devices, states, keys)
+        pid = program_id(cfg, knobs, episodes, record_xy, backend, devices, states, keys)
         if pid not in _AHEAD:
             env = build_env(cfg, backend=backend)
             mesh, (states, keys) = _placed(states, keys, episodes, devices)
@@ -206,7 +206,7 @@ def evaluate_runs(
             # benchmarks/compile_cache.py measures both).
             jax.clear_caches()
         env = build_env(cfg, backend=backend)
-        pid = _program_id(cfg, knobs, episodes, record_xy, backend, devices, states, keys)
+        pid = program_id(cfg, knobs, episodes, record_xy, backend, devices, states, keys)
         out, t = run_program(
             env, act, sampling, episodes, states, keys, cfg, record_xy=record_xy, devices=devices,
             compiled=_AHEAD.pop(pid, None),

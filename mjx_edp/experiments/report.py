@@ -721,6 +721,27 @@ def _minutes(s: dict) -> str:
     return f"{(c.get('wall_s', 0) + c.get('compile_s', 0)) / 60:.0f} min"
 
 
+def _length_note(loco: list[dict]) -> str:
+    """Why the locomotion rows stop short of the paper's 2M steps: what 2M would cost at the
+    training speed the EDP-TD3 rows measured (where one has)."""
+    steps = max((s["steps"] for s in loco), default=2_000_000)
+    if steps >= 2_000_000:
+        return ""
+    note = f" Locomotion rows stop at {steps:,} steps, not the paper's 2,000,000"
+    rates = [
+        (s["cost"]["train_iterations_per_s"], s["cost"].get("device_kind"))
+        for s in loco
+        if s["algo"] == "edp_td3" and s["cost"].get("train_iterations_per_s")
+    ]
+    if rates:
+        rate, device = rates[0]
+        note += (
+            f": EDP-TD3 trained {rate:,.0f} steps/s ({device}), so 2M steps take "
+            f"{2_000_000 / rate / 60:.0f} min per cell before its evaluation"
+        )
+    return note + "; every row of a table has the same length."
+
+
 def long_section(
     long: Summaries, behaviour: dict[str, float], figures: dict[str, str]
 ) -> list[str]:
@@ -744,14 +765,7 @@ def long_section(
             if any(s["algo"] == "td3bc" for s in got)
             else ""
         )
-        + (
-            f" Locomotion rows stop at {max(loco):,} steps, not the paper's 2,000,000: EDP-TD3 "
-            "with 3 seeds trains about 1,470 steps/s on one H100 (`benchmarks/train_step.py`), "
-            "so 2M steps would take 23 min per cell before its evaluation; every row of a table "
-            "has the same length."
-            if (loco := [s["steps"] for s in _own(long, "locomotion")]) and max(loco) < 2_000_000
-            else ""
-        ),
+        + _length_note(_own(long, "locomotion")),
         "",
         f"| dataset | behaviour data | algorithm | steps | RAT (EAS-50) | OMS (EAS-50) | "
         f"RAT (1 sample) | OMS (1 sample) | RAT ({paper.D4RL_LABEL}) | OMS ({paper.D4RL_LABEL}) "

@@ -26,7 +26,6 @@ compiled program over every member's seeds.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import time
 from collections.abc import Callable
@@ -36,7 +35,7 @@ import jax
 import numpy as np
 
 from mjx_edp import parallel
-from mjx_edp.eval.batch import program_key
+from mjx_edp.eval.batch import program_id
 from mjx_edp.eval.evaluator import make_evaluator, over_policies
 from mjx_edp.run import checkpoint as ck
 from mjx_edp.run import rundir, runinfo
@@ -82,26 +81,11 @@ _KEEP_EVALUATORS = 8
 
 def _compiled_evaluator(cfg: RunConfig, make, mesh, args) -> tuple[Callable, float]:
     """The compiled evaluation program of `make()` for `args`, and the seconds spent compiling it
-    (0 when this process already had it). The key is everything the program is made of: the
-    env, the agent's update and config, the whole sampler (every field is a compile-time
-    constant here), the evaluator's settings, the devices and the arguments' avals."""
-    avals = jax.tree.map(lambda x: (tuple(x.shape), str(x.dtype), str(x.sharding)), args)
-    key = (
-        json.dumps(
-            [
-                program_key(cfg),
-                cfg.to_dict()["env"],
-                cfg.to_dict()["sampling"],
-                [cfg.eval.episodes, cfg.eval.policy_block, cfg.eval.compact, cfg.eval.backend],
-                [str(d) for d in mesh.devices.flat],
-                dict(mesh.shape),
-            ],
-            sort_keys=True,
-            default=str,
-        )
-        + str(jax.tree.structure(avals))
-        + str(jax.tree.leaves(avals))
-    )
+    (0 when this process already had it), keyed as the batched evaluator keys its programs, with
+    the whole sampler as the knobs: every field of it is a compile-time constant here."""
+    knobs = cfg.to_dict()["sampling"]
+    episodes, backend, devices = cfg.eval.episodes, cfg.eval.backend, cfg.parallel.devices
+    key = program_id(cfg, knobs, episodes, False, backend, devices, *args)
     if key in _EVALUATORS:
         _EVALUATORS[key] = _EVALUATORS.pop(key)  # the most recently used is kept longest
         return _EVALUATORS[key], 0.0
