@@ -17,8 +17,8 @@ from mjx_edp.run.config import (
     AlgoSection,
     EnvSection,
     EvalSection,
+    RUN_SAMPLING,
     RunConfig,
-    SamplingSection,
     TrainSection,
 )
 
@@ -84,7 +84,7 @@ def tiny_config(dataset_path, run_dir, **sections) -> RunConfig:
         algo=AlgoSection("edp_iql", hidden=(32, 32), batch_size=32),
         train=TrainSection(steps=40, chunk=10),
         eval=EvalSection(every=20, episodes=4),
-        sampling=SamplingSection(num_candidates=4, nfe=3),
+        sampling=dataclasses.replace(RUN_SAMPLING, num_candidates=4, nfe=3),
         dataset_path=None if dataset_path is None else str(dataset_path),
         run_dir=None if run_dir is None else str(run_dir),
         progress=False,

@@ -37,13 +37,14 @@ from pathlib import Path
 from typing import Any
 
 from mjx_edp.run.checkpoint import CheckpointError
-from mjx_edp.run.config import ConfigError, SamplingSection, check_type, parse_override
+from mjx_edp.diffusion.samplers import SamplingConfig
+from mjx_edp.run.config import ConfigError, check_type, parse_override
 
 USAGE = __doc__.split("\n\n")[0]
 KEYS = ("run", "checkpoints", "eval.episodes", "eval.seed", "eval.backend", "gym_episodes", "out")
 # Keys of this CLI's earlier grammar, and what they are now (the training CLI's `eval.*` names).
 RENAMED = {"episodes": "eval.episodes", "seed": "eval.seed", "backend": "eval.backend"}
-SAMPLING_FIELDS = {f.name: f.type for f in dataclasses.fields(SamplingSection)}
+SAMPLING_FIELDS = {f.name: f.type for f in dataclasses.fields(SamplingConfig)}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -84,25 +84,14 @@ class EvalSection:
     deferred: bool = False
 
 
-# The ODE solver's defaults are samplers.SamplingConfig's: one edit there switches the evaluation
-# sampler of every CLI, `agent.act`'s and the critic's target sampler (EDPConfig.sampling) together.
-_SOLVER = SamplingConfig()
-
-
-@dataclasses.dataclass(frozen=True)
-class SamplingSection:
-    # "auto" (the agent's own: SamplingConfig.method for EDP, DDPM for Diffusion-QL) | "dpm_solver"
-    # | "ddpm" | "dpm_solver_pp_2m" | "dpm_solver_pp_3s" (samplers.METHODS)
-    method: str = "auto"
-    nfe: int = _SOLVER.nfe  # 15
-    order: int = _SOLVER.order  # 3; DPM-Solver's (the DPM-Solver++ names fix theirs)
-    spacing: str = _SOLVER.spacing  # "time_uniform" | "logsnr" | "time_quadratic"
-    t_end: float = _SOLVER.t_end  # 1e-3: where the ODE solvers stop (raised to 1/K for K < 1000)
-    num_candidates: int = 50  # EAS N; 1 switches EAS off
-    eas_temperature: float = 1.0
-    policy_scale: float = 1.0
-    init_noise_scale: float = 1.0
-    episode_noise: bool = False  # one noise draw per evaluation episode (samplers.SamplingConfig)
+# The evaluation sampler is the diffusion package's `SamplingConfig` itself, with two run
+# defaults: `method: auto` (the agent's own: DPM-Solver for EDP, DDPM for Diffusion-QL; resolved
+# by `run.setup.eval_sampling`) and EAS over 50 candidates (Alg. 2). Its other defaults are the
+# sampler's, so one edit there switches the evaluation sampler of every CLI, `agent.act`'s and the
+# critic's target sampler (EDPConfig.sampling) together.
+RUN_SAMPLING = SamplingConfig(method="auto", num_candidates=50)
+# The sampler of a stored config that predates these keys (`RunConfig.from_stored`).
+_STORED_SAMPLING = {"spacing": "time_uniform", "t_end": 1e-3, "clip_denoised": True}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,7 +120,7 @@ class RunConfig:
     algo: AlgoSection = AlgoSection()
     train: TrainSection = TrainSection()
     eval: EvalSection = EvalSection()
-    sampling: SamplingSection = SamplingSection()
+    sampling: SamplingConfig = RUN_SAMPLING
     parallel: ParallelSection = ParallelSection()
     dataset: str | None = None  # D4RL-style name; None -> the env's default
     dataset_path: str | None = None  # D4RL HDF5 file or Minari dataset directory
@@ -147,19 +136,19 @@ class RunConfig:
     @classmethod
     def from_dict(cls, tree: dict[str, Any]) -> RunConfig:
         """Build from a plain nested dict (Hydra's composed config), rejecting unknown keys."""
-        return _build(cls, tree, "")
+        return _build(cls(), tree, "")
 
     @classmethod
     def from_stored(cls, tree: dict[str, Any]) -> RunConfig:
         """`from_dict` of a config a run or a summary recorded. One written before
         `sampling.spacing` and `sampling.t_end` were keys ran with the sampler of that time,
-        time-uniform steps ending at 1e-3: it keeps it whatever the defaults are now. One resolved
-        on an accelerator before `eval.policy_block` stayed None there recorded a block of all
+        time-uniform steps ending at 1e-3, and one written before `sampling.clip_denoised` clipped:
+        it keeps that sampler whatever the defaults are now. One resolved on an accelerator before `eval.policy_block` stayed None there recorded a block of all
         its `eval.episodes`: that is no block, for any episode count (how the episodes are
         batched, never which ones)."""
         sampling = tree.get("sampling")
         if isinstance(sampling, dict):
-            tree = {**tree, "sampling": {"spacing": "time_uniform", "t_end": 1e-3, **sampling}}
+            tree = {**tree, "sampling": {**_STORED_SAMPLING, **sampling}}
         ev = tree.get("eval")
         if isinstance(ev, dict) and ev.get("policy_block") == ev.get("episodes", object()):
             tree = {**tree, "eval": {**ev, "policy_block": None}}
@@ -353,9 +342,11 @@ def _positive(key: str, value: Any) -> None:
         raise ConfigError(f"{key}={value!r}: must be a positive integer")
 
 
-def _build(cls, tree: dict[str, Any] | None, prefix: str):
+def _build(default, tree: dict[str, Any] | None, prefix: str):
+    """`default` (a config dataclass instance) with the keys of `tree` replaced, recursively: a
+    section keeps its own defaults where they differ from its class's (`RUN_SAMPLING`)."""
     tree = dict(tree or {})
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    fields = {f.name: f for f in dataclasses.fields(default)}
     unknown = sorted(set(tree) - set(fields))
     if unknown:
         raise ConfigError(
@@ -363,11 +354,11 @@ def _build(cls, tree: dict[str, Any] | None, prefix: str):
         )
     kw = {}
     for name, value in tree.items():
-        default = fields[name].default
-        if dataclasses.is_dataclass(default):
+        current = getattr(default, name)
+        if dataclasses.is_dataclass(current):
             if value is not None and not isinstance(value, dict):
                 raise ConfigError(f"{prefix}{name} must be a group of keys, got {value!r}")
-            kw[name] = _build(type(default), value, f"{prefix}{name}.")
+            kw[name] = _build(current, value, f"{prefix}{name}.")
         elif name == "hidden" and value is not None:
             kw[name] = tuple(value) if isinstance(value, (list, tuple)) else (value,)
         elif name == "overrides":
@@ -375,7 +366,7 @@ def _build(cls, tree: dict[str, Any] | None, prefix: str):
         else:
             check_type(f"{prefix}{name}", value, fields[name].type)
             kw[name] = value
-    return cls(**kw)
+    return dataclasses.replace(default, **kw)
 
 
 _TYPES = {"int": int, "float": (int, float), "str": str, "bool": bool}

@@ -58,24 +58,13 @@ def agent_record(cfg: RunConfig) -> dict:
 
 
 def eval_sampling(cfg: RunConfig, agent: Agent) -> SamplingConfig | None:
-    """The agent's evaluation sampler with the run's `sampling.*` options applied."""
-    if agent.eval_sampling is None:  # TD3+BC: a deterministic actor
+    """The run's evaluation sampler (`sampling.*`), its `method: auto` read as the agent's own;
+    None for an agent without one (TD3+BC: a deterministic actor)."""
+    if agent.eval_sampling is None:
         return None
-    s = cfg.sampling
-    method = agent.eval_sampling.method if s.method == "auto" else s.method
-    return dataclasses.replace(
-        agent.eval_sampling,
-        method=method,
-        nfe=s.nfe,
-        order=s.order,
-        spacing=s.spacing,
-        t_end=s.t_end,
-        num_candidates=s.num_candidates,
-        eas_temperature=s.eas_temperature,
-        policy_scale=s.policy_scale,
-        init_noise_scale=s.init_noise_scale,
-        episode_noise=s.episode_noise,
-    )
+    if cfg.sampling.method != "auto":
+        return cfg.sampling
+    return dataclasses.replace(cfg.sampling, method=agent.eval_sampling.method)
 
 
 def build_env(cfg: RunConfig, backend: str | None = None):

@@ -13,8 +13,9 @@ dir; `dataset` then only labels the run), algo (edp_td3 | edp_crr | edp_iql | td
 train.chunk (updates per compiled scan), train.checkpoint_every, train.keep_checkpoints,
 eval.every, eval.episodes (100), eval.backend (auto: MuJoCo C on CPU, MJX on GPU), eval.at_start,
 eval.deferred (checkpoints only; `python -m mjx_edp.eval run=DIR` evaluates them after),
-env.episode_length, sampling.{method,nfe,order,spacing,t_end,num_candidates,eas_temperature,policy_scale,
-init_noise_scale}, run_dir / name / runs_root, progress. The paper-length run is
+env.episode_length, sampling.<field> (the evaluation sampler: every field of
+`diffusion.samplers.SamplingConfig`; method `auto` = the agent's own, num_candidates 50),
+run_dir / name / runs_root, progress. The paper-length run is
 `train.steps=2000000 eval.every=10000` (locomotion) or `train.steps=1000000` (ant-maze).
 
 Sweeps (`-m`): leave run_dir unset (every job gets a new directory under runs_root) or name
