@@ -5,10 +5,10 @@
 
 Side by side in one run, on hopper's shapes with the paper's sizes (batch 256, 3 x 256 nets) and
 datasets of D4RL's sizes (hopper medium 1M, medium-replay 400k, medium-expert 2M; random rows:
-the speed does not depend on the values): the solo program (`Layout` of one cell, S seeds under
+the speed does not depend on the values): the solo program (`Solo` layout of one cell, S seeds under
 `vmap`: what `python -m mjx_edp.train` compiles) on one dataset, and the grouped program
-(`mjx_edp.train.group`, D cells x S seeds on one run axis) on all D. Printed: updates/s per run
-and summed over the runs, the ratio grouped / solo of the summed rate (what a table's wall time
+(`mjx_edp.experiments.group`, D cells x S seeds on one run axis) on all D. Printed: updates/s
+per run and summed over the runs, the ratio grouped / solo of the summed rate (what a table's wall time
 depends on), and the compile times apart. On a GPU the grouped program fills the card that one
 3-seed run leaves idle; on 2 CPU cores there is nothing idle to fill (expect ~1x).
 
@@ -37,9 +37,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from mjx_edp.data import dataset as ds  # noqa: E402
 from mjx_edp.data.dataset import Transitions  # noqa: E402
+from mjx_edp.experiments import group  # noqa: E402
 from mjx_edp.run.config import AlgoSection, RunConfig, TrainSection  # noqa: E402
 from mjx_edp.run.setup import build_agent  # noqa: E402
-from mjx_edp.train import group  # noqa: E402
 
 OBS, ACT = 11, 3  # hopper
 SIZES = (1_000_000, 400_000, 2_000_000)  # D4RL hopper medium, medium-replay, medium-expert
@@ -71,11 +71,11 @@ def random_dataset(rng: np.random.Generator, n: int) -> Transitions:
 
 
 def time_program(cfg, agent, datasets: list[Transitions], chunks: int) -> dict:
-    """Compile and time one `Layout`'s train chunk (the one `train_group` runs); `cfg`: one
-    `RunConfig` for every cell, or one per cell."""
+    """Compile and time one program layout's train chunk (the one `train_group` runs; `Solo` for
+    one cell); `cfg`: one `RunConfig` for every cell, or one per cell."""
     cfgs = tuple(cfg) if isinstance(cfg, list) else (cfg,) * len(datasets)
     cfg = cfgs[0]
-    layout = group.Layout(cfgs)
+    layout = group.layout(cfgs)
     init, chunk_fn = layout.make_train(agent, OBS, ACT)
     stats = [ds.observation_stats(d) for d in datasets]
     data = layout.data(datasets, None)

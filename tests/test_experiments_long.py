@@ -152,7 +152,7 @@ def test_eval_reserve_comes_off_the_training_budget(long_run, tmp_path, monkeypa
     import dataclasses
     import time
 
-    from mjx_edp.train import loop
+    from mjx_edp.experiments import group
 
     _, s, cells, *_ = long_run
     seen = []
@@ -169,7 +169,7 @@ def test_eval_reserve_comes_off_the_training_budget(long_run, tmp_path, monkeypa
         raise Stop
 
     monkeypatch.setattr(runner, "_budget_hook", spy)
-    monkeypatch.setattr(loop, "train_group", no_training)
+    monkeypatch.setattr(group, "train_group", no_training)
     fresh = dataclasses.replace(
         s,
         root=str(tmp_path / "runs"),

@@ -16,11 +16,12 @@ import pytest
 from test_train_support import tiny_config, without_timing, write_tiny_dataset
 
 from mjx_edp.data.dataset import Transitions, sample_batch
+from mjx_edp.experiments import group
+from mjx_edp.experiments.group import train_group
 from mjx_edp.run import checkpoint as ck
 from mjx_edp.run.config import ConfigError
 from mjx_edp.run.sinks import read_metrics
-from mjx_edp.train import group
-from mjx_edp.train.loop import train, train_group
+from mjx_edp.train.loop import train
 
 
 class _Kill(Exception):
@@ -175,9 +176,9 @@ def test_edp_td3_and_diffusion_bc_are_one_program_the_other_edp_algorithms_not(t
     with_lr = tiny_config(data[0], tmp_path / "lr", algo={"name": "diffusion_bc",
                           "overrides": {"lr": 1e-4}}, num_seeds=2).resolve()  # fmt: skip
     assert group.program_identity(with_lr) != group.program_identity(cfgs[0])
-    layout = group.Layout(tuple(cfgs))
+    layout = group.Group(tuple(cfgs))
     assert layout.member_etas == (1.0, 0.0) and layout.etas.tolist() == [1, 1, 0, 0]
-    assert group.Layout((cfgs[1], cfgs[1])).etas is None  # one eta: the config's constant
+    assert group.Group((cfgs[1], cfgs[1])).etas is None  # one eta: the config's constant
     # what the report's "Still to run" gives one selection
     from mjx_edp.experiments.report import SHARED_PROGRAM
 
@@ -197,7 +198,7 @@ def test_edp_td3_and_diffusion_bc_share_one_program_run_for_run(tmp_path):
     from mjx_edp.train.program import make_train
 
     data, cfgs = _td3_and_bc(tmp_path)
-    layout = group.Layout(tuple(cfgs))
+    layout = group.Group(tuple(cfgs))
     shapes = catalog.ENVS["hopper"]
     dims = (shapes.obs_dim, shapes.act_dim)
     sets = [setup.load_dataset(c, *dims)[0] for c in cfgs]
@@ -219,7 +220,7 @@ def test_edp_td3_and_diffusion_bc_share_one_program_run_for_run(tmp_path):
     metrics = jax.device_get(metrics)
     assert metrics.pop("finite")
     for d, c in enumerate(cfgs):
-        solo = group.Layout((c,))
+        solo = group.layout((c,))
         solo_ts, solo_metrics = two_chunks(
             make_train(c, setup.build_agent(c), *dims), solo.init_args([stats[d]]),
             solo.data([sets[d]], whole),

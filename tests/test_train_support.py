@@ -14,10 +14,10 @@ import numpy as np
 
 from mjx_edp.data.d4rl import write_d4rl_hdf5
 from mjx_edp.run.config import (
+    RUN_SAMPLING,
     AlgoSection,
     EnvSection,
     EvalSection,
-    RUN_SAMPLING,
     RunConfig,
     TrainSection,
 )

@@ -242,7 +242,7 @@ def update(state: EDPState, batch: Transitions, key: jax.Array, eta: jax.Array |
 
     `eta`: the loss weight as a traced value instead of the config's constant, so that runs
     differing only in it (EDP-TD3 and diffusion BC, eta = 0) are one program's runs
-    (`mjx_edp.train.group`). The improvement term is then computed for every run, and eta = 0
+    (`mjx_edp.experiments.group`). The improvement term is then computed for every run, and eta = 0
     adds exactly zero times it: the same update as the config's eta = 0, which skips it."""
     cfg = state.config
     k_target, k_policy = jax.random.split(key)

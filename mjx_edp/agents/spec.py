@@ -4,7 +4,7 @@ its own module (`register(...)` next to the module's functions) and read by name
 
 Code outside `mjx_edp.agents` asks the spec, never the agent's type: whether to store the
 dataset's observation statistics, which sampler evaluates it, whether its loss weight eta is
-traced (runs differing only in eta then share one compiled program, `train.group`). Reward
+traced (runs differing only in eta then share one compiled program, `experiments.group`). Reward
 scaling is no spec field: every config class answers `reward_normalization` (a field of
 `EDPConfig`, a constant "none" of `TD3BCConfig`), applied to the dataset at load time.
 """

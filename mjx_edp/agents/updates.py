@@ -62,7 +62,7 @@ def run_updates(
 ):
     """`num_updates` calls of `update_fn(state, batch, key)` in one `lax.scan`, batches drawn inside
     by `sample(data, key, batch_size)` (default: uniform over a whole `Transitions`; grouped
-    training passes one over a cell's own rows, `train.group.sample_rows`).
+    training passes one over a cell's own rows, `experiments.group.sample_rows`).
 
     `unroll` is `lax.scan`'s: on a GPU, where one update at batch 256 is a few hundred
     microseconds of small kernels, unrolling trades compile time for less loop overhead

@@ -36,8 +36,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from mjx_edp.run.checkpoint import CheckpointError
 from mjx_edp.diffusion.samplers import SamplingConfig
+from mjx_edp.run.checkpoint import CheckpointError
 from mjx_edp.run.config import ConfigError, check_type, parse_override
 
 USAGE = __doc__.split("\n\n")[0]

@@ -11,9 +11,9 @@ training cell, from that run's checkpoints.
 
 Several datasets of one env in one program (`Settings.group_datasets`, on by default where JAX
 runs on an accelerator): the training cells that will train now and can share a compiled program
-(one env and maze, update and configuration: `mjx_edp.train.group.program_identity`) and
-resume from the same checkpoint step train together (`mjx_edp.train.loop.train_group`), each in
-its own run directory as a solo run writes it; finished cells are not in any group. A cell whose
+(one env and maze, update and configuration: `group.program_identity`) and resume from the same
+checkpoint step train together (`mjx_edp.experiments.group.train_group`), each in its own run
+directory as a solo run writes it; finished cells are not in any group. A cell whose
 last checkpoint differs from the others' (a solo run's, or a kill between the group's saves)
 trains in a group of its own step. A group whose run diverges drops the diverged cells (reported)
 and goes on with the rest from their last checkpoint.
@@ -30,7 +30,7 @@ each) are latency-bound; one program over every checkpoint replaces ten of them.
 
 Several algorithms of one shape: EDP-TD3 and diffusion BC cells of one env train in
 one program too, as diffusion BC is EDP-TD3's update with the loss weight eta = 0 (the runs'
-eta is then a traced per-run value: `mjx_edp.train.group`), and their checkpoints are one
+eta is then a traced per-run value: `mjx_edp.experiments.group`), and their checkpoints are one
 evaluation program. Other algorithms are not grouped: EDP-CRR / EDP-IQL / TD3+BC are different
 update functions, which in one program would share no kernel (what a program gains from more
 runs is `vmap` turning the same update into wider kernels: one EDP-TD3 run 2,270 it/s, 32
@@ -364,7 +364,7 @@ def grouping(s: Settings) -> bool:
 def program_groups(steps: list[tuple[Cell, Status]], s: Settings) -> dict[Cell, tuple[Cell, ...]]:
     """{cell: the cells it trains with in one program}, for groups of two or more: training cells
     that train now, by what one program needs them to share and by their resume step."""
-    from mjx_edp.train.group import program_identity
+    from mjx_edp.experiments.group import program_identity
 
     by_key: dict[str, list[Cell]] = {}
     for cell, st in steps:
@@ -559,8 +559,8 @@ def _run_cells(cells: tuple[Cell, ...], s: Settings, on_chunk, deadline: float |
 
 def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | None) -> list[Path]:
     """Train the cells (one program) unless finished, then write each one's summary."""
+    from mjx_edp.experiments.group import train_group
     from mjx_edp.run.setup import eval_sampling
-    from mjx_edp.train.loop import train_group
 
     cfgs = [train_config(c, s) for c in cells]
     # A finished run is not compiled again.

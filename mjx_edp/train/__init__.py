@@ -27,6 +27,7 @@ last checkpoint; a new run never reuses an old directory). Contents: config.json
 tensorboard/, learning_curve.png, run_info.json, checkpoints/<step>/ (orbax).
 `mjx_edp.run.checkpoint.load_policy(path)` returns a trained policy.
 
-Several datasets of one env in one compiled program: `loop.train_group([cfg_a, cfg_b, ...])`
-(`group.py`; the experiments runner's `--group-datasets`), each run in its own directory as above.
+Several datasets of one env in one compiled program: `mjx_edp.experiments.group.train_group(
+[cfg_a, cfg_b, ...])` (the experiments runner's `--group-datasets`), each run in its own
+directory as above.
 """

@@ -1,7 +1,6 @@
 """The training run: Python steps compiled chunks, logs, evaluates and checkpoints; nothing else.
 
     run_dir = train(RunConfig(...))
-    run_dirs = train_group([cfg_a, cfg_b, ...])  # several datasets of one env: one program
 
 Order of one iteration: one compiled chunk of `train.chunk` updates for every seed (vmap) ->
 train metrics -> (every `eval.every`) one compiled evaluation of all seeds x episodes -> (every
@@ -15,12 +14,12 @@ runs the same command (`parallel.coordinator_address/num_processes/process_id`, 
 `parallel.distributed=true` where JAX detects them) with one shared `run_dir`; process 0 writes
 the run's files, every process takes part in checkpoints.
 
-Several runs in one program (`train_group`, `group.py`): the datasets of one env trained with one
-configuration (or EDP-TD3 with diffusion BC: one update, eta per run), under one more `vmap`.
-Each keeps its own run directory (`record.RunRecord`), written as a run of its own writes it,
-and its own checkpoints, so it can resume alone; run_info.json's sessions name the runs that
-shared the program (`shared_with`, `runs_in_program` = members x seeds). Evaluation is one
-compiled program over every member's seeds.
+The loop asks a program layout (`program.Solo` for a run of its own) where each run's part of the
+program's state, data and results lies; `mjx_edp.experiments.group` lays several runs out in one
+program (the datasets of one env, `train_group`). Each run keeps its own run directory
+(`record.RunRecord`), written as a run of its own writes it, and its own checkpoints, so it can
+resume alone; run_info.json's sessions name the runs that shared a program (`shared_with`,
+`runs_in_program`).
 """
 
 from __future__ import annotations
@@ -51,7 +50,7 @@ from mjx_edp.run.setup import (
     scale_rewards,
 )
 from mjx_edp.run.state import state_sharding
-from mjx_edp.train.group import Layout, check_group
+from mjx_edp.train.program import Solo
 from mjx_edp.train.record import RunRecord
 
 log = logging.getLogger(__name__)
@@ -99,18 +98,16 @@ def _compiled_evaluator(cfg: RunConfig, make, mesh, args) -> tuple[Callable, flo
 def train(cfg: RunConfig, *, on_chunk: Callable[[int], None] | None = None) -> Path:
     """Run (or resume) training for a config; returns the run directory. `on_chunk(step)` is
     called after every chunk's metrics are written (tests use it to interrupt a run)."""
-    return train_group([cfg], on_chunk=on_chunk)[0]
+    return train_program([cfg], Solo, on_chunk=on_chunk)[0]
 
 
-def train_group(
-    cfgs: list[RunConfig], *, on_chunk: Callable[[int], None] | None = None
+def train_program(
+    cfgs: list[RunConfig], layout_of: Callable, *, on_chunk: Callable[[int], None] | None = None
 ) -> list[Path]:
-    """Train several runs (a group's members) in one compiled program, each in its own run
-    directory as `train` writes it; returns the run directories. The members must differ only in
-    dataset, seed and run directory (`group.program_identity`: one env, update and configuration;
-    EDP's loss weight eta may differ, a traced per-run value: EDP-TD3 with diffusion BC). They
-    start together, or resume together from one step: if their last checkpoints differ, this
-    refuses (`ConfigError`); run them apart (each resumes alone), or in groups of one step."""
+    """Train the runs of one compiled program, each in its own run directory; returns them.
+    `layout_of(resolved cfgs)` gives the program's layout (`program.Solo` for one run), refusing
+    runs that cannot share one. Runs start together or resume together from one step: if their
+    last checkpoints differ, this refuses (`ConfigError`) before anything is written."""
     p = cfgs[0].parallel
     if p.wants_distributed:  # before anything touches a device
         cfgs[0].validate_parallel()
@@ -135,9 +132,8 @@ def train_group(
         datasets.append(scale_rewards(transitions, agent.config, c))
         if c.dataset is None:
             cfgs[i] = dataclasses.replace(c, dataset=label)
-    check_group(cfgs)
+    layout = layout_of(tuple(cfgs))
     cfg = cfgs[0]  # what the members share
-    layout = Layout(tuple(cfgs))
     env = build_env(cfg)  # after the label: an ant-maze file names its maze
     if (int(env.observation_size), int(env.action_size)) != (obs_dim, act_dim):
         raise ConfigError(f"env {cfg.env.name} has shapes {env.observation_size}/{env.action_size}")
@@ -313,7 +309,7 @@ def _choose_run_dirs(
     return chosen
 
 
-def _diverged(layout: Layout, records, metrics: dict, step: int) -> TrainingDiverged:
+def _diverged(layout, records, metrics: dict, step: int) -> TrainingDiverged:
     """The error naming, for every run whose chunk was not finite, the bad metrics and its last
     good checkpoint (prefixed by the run's directory name when several runs share the program)."""
     why, dirs = [], []
@@ -332,7 +328,7 @@ def _diverged(layout: Layout, records, metrics: dict, step: int) -> TrainingDive
             f"non-finite loss ({', '.join(bad)}) in the updates {step + 1}-"
             f"{step + r.cfg.train.chunk}; stopped, {kept}"
         )
-        why.append(f"{r.run_dir.name}: {msg}" if layout.stacked else msg)
+        why.append(f"{r.run_dir.name}: {msg}" if len(records) > 1 else msg)
         dirs.append(r.run_dir)
     return TrainingDiverged("; ".join(why), dirs)
 

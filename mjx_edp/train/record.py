@@ -51,7 +51,7 @@ class RunRecord:
     def prepare(cfg: RunConfig, run_dir: Path, agent: dict | None = None) -> None:
         """Process 0: the run directory and its config (and the agent's resolved
         hyper-parameters, `setup.agent_record`), before the other processes follow its choice of
-        directory (`loop.train_group`)."""
+        directory (`experiments.group.train_group`)."""
         if jax.process_index() == 0:
             run_dir.mkdir(parents=True, exist_ok=True)
             record = {"config": cfg.to_dict()}

@@ -1,6 +1,8 @@
 """Several runs in one compiled program (a whole row of a results table at once): the datasets of
-one env, trained with one algorithm and one configuration. Each dataset's run is a *member* of
-the group; its seeds and those of the other members lie on one flat run axis (members x seeds,
+one env, trained with one algorithm and one configuration. `train_group(cfgs)` trains them with
+the training loop (`mjx_edp.train.loop.train_program`) over a `Group` layout, where a solo run
+has the loop's `Solo`: the trainer itself knows one run's program only. Each dataset's run is a
+*member* of the group; its seeds and those of the other members lie on one flat run axis (members x seeds,
 member-major) that the program `vmap`s over, as a solo run's program does over its seeds; the
 devices split that axis.
 
@@ -14,25 +16,28 @@ in the last bits too). `tests/test_train_group.py` checks allclose (as for 1 vs 
   `randint(0, size)` as `sample_batch` does over a whole dataset and shifts it to those rows, so
   with the same keys a run trains on the batches of its solo run.
 - State: a `TrainState` whose agent states and keys carry the run axis, normalizer stats one row
-  per member (each dataset's own: TD3+BC normalizes), and one shared step. `Layout.member_state(ts,
+  per member (each dataset's own: TD3+BC normalizes), and one shared step. `Group.member_state(ts,
   d)` is member d's part in the layout of a solo run's state: what its own checkpoints hold, so a
-  member can resume alone, and members' checkpoints stack back into a group (`Layout.stack_states`).
+  member can resume alone, and members' checkpoints stack back into a group (`Group.stack_states`).
 - Evaluation: one env for all members, so all runs are the policy axis of one compiled evaluation.
 - Algorithms of one update ("several algorithms of one shape"): EDP-TD3 and diffusion BC are
   `edp.update` with other loss weights (eta 1 / 0, Table 3), so they share a program, eta a
-  per-run traced value (`Layout.etas`; `agent_identity` leaves it out where the agent's spec has
+  per-run traced value (`Group.etas`; `agent_identity` leaves it out where the agent's spec has
   `traced_eta`). A diffusion BC run then computes the improvement term it multiplies by zero
   (its solo program skips it), and logs what its solo run logs (`member_metrics` drops the spec's
   `eta_metrics`). EDP-CRR / IQL are other computations (CRR's sampled baseline, IQL's V):
   separate programs.
 
-A `Layout` of one member is a solo run: `program.make_train`'s program as it is.
+`layout(cfgs)` of one member is `Solo`: a group of one is a solo run, `program.make_train`'s
+program as it is.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -41,13 +46,13 @@ import numpy as np
 from flax import struct
 
 from mjx_edp.agents.registry import Agent, agent_spec
-from mjx_edp.data import dataset as ds
 from mjx_edp.data.dataset import Transitions
 from mjx_edp.run.config import ConfigError, RunConfig
 from mjx_edp.run.rundir import _diff
 from mjx_edp.run.setup import agent_identity, build_agent
 from mjx_edp.run.state import TrainState, eval_key
-from mjx_edp.train.program import after_chunk, make_run_fns, make_train
+from mjx_edp.train import loop
+from mjx_edp.train.program import Solo, after_chunk, make_run_fns
 
 
 @struct.dataclass
@@ -130,15 +135,32 @@ def check_group(cfgs: list[RunConfig]) -> None:
             )
 
 
+def train_group(
+    cfgs: list[RunConfig], *, on_chunk: Callable[[int], None] | None = None
+) -> list[Path]:
+    """Train several runs (a group's members) in one compiled program, each in its own run
+    directory as `train` writes it; returns the run directories. The members must differ only in
+    dataset, seed and run directory (`program_identity`: one env, update and configuration; EDP's
+    loss weight eta may differ, a traced per-run value: EDP-TD3 with diffusion BC). They start
+    together, or resume together from one step: if their last checkpoints differ, this refuses
+    (`ConfigError`); run them apart (each resumes alone), or in groups of one step."""
+    return loop.train_program(cfgs, layout, on_chunk=on_chunk)
+
+
+def layout(cfgs: tuple[RunConfig, ...]):
+    """The program layout of resolved members: `Solo` for one, else a checked `Group`."""
+    if len(cfgs) == 1:
+        return Solo(cfgs)
+    check_group(list(cfgs))
+    return Group(cfgs)
+
+
 @dataclasses.dataclass(frozen=True)
-class Layout:
-    """Where each member's part of the program's state, data, metrics and evaluation lies."""
+class Group:
+    """Where each member's part of the program's state, data, metrics and evaluation lies (the
+    layout protocol of `train.program.Solo`, for two or more members)."""
 
     cfgs: tuple[RunConfig, ...]
-
-    @property
-    def stacked(self) -> bool:
-        return len(self.cfgs) > 1
 
     @property
     def runs(self) -> int:
@@ -149,8 +171,6 @@ class Layout:
     def member_etas(self) -> tuple[float, ...] | None:
         """Each member's loss weight eta where the members' differ (EDP-TD3 with diffusion BC), else
         None: the program has the config's eta as a constant."""
-        if not self.stacked:
-            return None
         agents = [build_agent(c) for c in self.cfgs]
         etas = tuple(float(a.config.eta) if agent_spec(a.name).traced_eta else None for a in agents)
         return etas if len(set(etas)) > 1 else None
@@ -163,23 +183,16 @@ class Layout:
         return np.repeat(np.asarray(self.member_etas, np.float32), self.cfgs[0].num_seeds)
 
     def make_train(self, agent: Agent, obs_dim: int, act_dim: int):
-        if not self.stacked:
-            return make_train(self.cfgs[0], agent, obs_dim, act_dim)
         return make_group_train(self.cfgs[0], agent, obs_dim, act_dim, self.etas)
 
     def init_args(self, stats: list[tuple[np.ndarray, np.ndarray]]) -> tuple:
-        keys = [jax.random.PRNGKey(c.seed) for c in self.cfgs]
-        if not self.stacked:
-            return keys[0], jnp.asarray(stats[0][0]), jnp.asarray(stats[0][1])
         return (
-            jnp.stack(keys),
+            jnp.stack([jax.random.PRNGKey(c.seed) for c in self.cfgs]),
             jnp.asarray(np.stack([m for m, _ in stats])),
             jnp.asarray(np.stack([s for _, s in stats])),
         )
 
     def data(self, datasets: list[Transitions], sharding) -> Any:
-        if not self.stacked:
-            return ds.to_device(datasets[0], sharding)
         return jax.device_put(concat_datasets(datasets, self.cfgs[0].num_seeds), sharding)
 
     def eval_keys(self, step: int) -> jax.Array:
@@ -190,8 +203,6 @@ class Layout:
         return slice(d * seeds, (d + 1) * seeds)
 
     def member_state(self, ts: TrainState, d: int) -> TrainState:
-        if not self.stacked:
-            return ts
         runs = self._runs_of(d)
         return ts.replace(
             agent=jax.tree.map(lambda x: x[runs], ts.agent),
@@ -201,8 +212,6 @@ class Layout:
         )
 
     def stack_states(self, states: list[TrainState]) -> TrainState:
-        if not self.stacked:
-            return states[0]
         return states[0].replace(
             agent=jax.tree.map(lambda *x: jnp.concatenate(x), *(s.agent for s in states)),
             rng=jnp.concatenate([s.rng for s in states]),
@@ -211,16 +220,12 @@ class Layout:
         )
 
     def member_result(self, result: dict, d: int) -> dict:
-        """Cell d's (seeds, episodes) evaluation arrays out of the program's (runs, episodes)."""
-        if not self.stacked:
-            return result
+        """Member d's (seeds, episodes) evaluation arrays out of the program's (runs, episodes)."""
         return {k: np.asarray(v)[self._runs_of(d)] for k, v in result.items()}
 
     def member_metrics(self, metrics: dict, d: int) -> dict:
-        """Cell d's training metrics, as its solo run logs them (diffusion BC: no improvement
+        """Member d's training metrics, as its solo run logs them (diffusion BC: no improvement
         term's)."""
-        if not self.stacked:
-            return metrics
         zero_eta = self.member_etas and self.member_etas[d] == 0.0
         skip = agent_spec(self.cfgs[d].algo.name).eta_metrics if zero_eta else ()
         return {k: np.asarray(v)[self._runs_of(d)] for k, v in metrics.items() if k not in skip}
