@@ -3,24 +3,22 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import pytest
 
 from mjx_edp.agents import agent_names, config, edp, make_agent, td3bc
 from mjx_edp.agents.registry import DEFAULT_AGENT, agent_spec
 from mjx_edp.agents.spec import register
+from mjx_edp.conf import algo_node
 from mjx_edp.diffusion.samplers import SamplingConfig
-
-CONF = Path(__file__).resolve().parents[1] / "mjx_edp" / "conf" / "algo"
 
 
 def test_every_agent_is_registered_once_with_its_cli_choice():
     assert agent_names() == (
         "edp_td3", "edp_crr", "edp_iql", "diffusion_bc", "diffusion_ql", "td3bc",
     )  # fmt: skip
-    for name in agent_names():
-        assert (CONF / f"{name}.yaml").read_text().strip() == f"name: {name}"
+    for name in agent_names():  # Hydra's `algo=NAME` choice (the group is the registry)
+        assert algo_node(name)["name"] == name
     with pytest.raises(ValueError, match="twice"):
         register("td3bc")
     assert set(DEFAULT_AGENT.values()) <= set(agent_names())

@@ -153,6 +153,19 @@ def test_no_env_name_comparisons(module):
         assert not re.findall(_ENV, code), f"{module}: read the env names from the specs"
 
 
-def test_every_env_has_a_config_group():
-    """Hydra's `env=NAME` choices (`mjx_edp/conf/env/`) are the registered envs."""
-    assert sorted(p.stem for p in (ROOT / "conf" / "env").glob("*.yaml")) == sorted(SPECS)
+def test_config_groups_are_the_registries():
+    """Hydra's `env=NAME` and `algo=NAME` choices are the registered envs and agents (with
+    `algo=auto`), built when the CLI starts; an `algo=NAME` node lists its config's fields."""
+    from hydra.core.config_store import ConfigStore
+
+    from mjx_edp.agents.spec import agent_names
+    from mjx_edp.conf import UNSET, algo_node, register_base
+
+    register_base()
+    store = ConfigStore.instance()
+    names = lambda group: sorted(n.removesuffix(".yaml") for n in store.list(group))  # noqa: E731
+    assert names("env") == sorted(SPECS)
+    assert names("algo") == sorted(("auto", *agent_names()))
+    node = algo_node("td3bc")
+    assert node["name"] == "td3bc" and node["alpha"] == UNSET and "eta" not in node
+    assert not list((ROOT / "conf").glob("*/*.yaml"))  # no selector files beside the registries

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 from test_train_support import write_tiny_dataset
 
+from mjx_edp.agents import agent_names, td3bc
 from mjx_edp.agents import config as agent_config
-from mjx_edp.agents import td3bc
 from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.eval import batch
 from mjx_edp.experiments import paper, report, runner, tables, variants
@@ -30,7 +30,7 @@ from mjx_edp.run.config import ConfigError, parse_override
 from mjx_edp.run.setup import build_agent, eval_sampling
 from mjx_edp.run.sinks import read_metrics
 
-CONF_ALGOS = {p.stem for p in (Path(tables.__file__).parents[1] / "conf" / "algo").glob("*.yaml")}
+CONF_ALGOS = set(agent_names())  # every `algo=` choice of the CLI
 
 # A run that compiles and trains in seconds (tests/test_train_support.tiny_config's sizes).
 TINY = (
@@ -121,7 +121,7 @@ def test_paper_numbers_transcribed():
     assert all(paper.TABLE6[d]["edp_td3"] == paper.TABLE5[d]["edp_td3"][0] for d in paper.TABLE6)
 
 
-def test_bad_names_fail_with_the_choices(capsys):
+def test_bad_names_fail_with_the_choices(capsys, tmp_path):
     with pytest.raises(PlanError, match=r"choose from \['locomotion', 'antmaze', 'table6'"):
         tables.select("table5x")
     with pytest.raises(PlanError, match="hopper-mediun.*datasets: .*hopper-medium.*edp_td3"):
@@ -133,6 +133,12 @@ def test_bad_names_fail_with_the_choices(capsys):
     assert err.startswith("error: --only ['td3bc']") and "edp_iql" in err and err.count("\n") == 1
     assert main(["run", "locomotion", "--set", "train.nope=1", "--dry-run"]) == 2
     assert "unknown key" in capsys.readouterr().err
+    only = ["--only", "hopper-medium", "td3bc", "--dry-run", "--metrics", str(tmp_path)]
+    assert main(["run", "locomotion", *only, "--set", "algo.eta=1"]) == 2  # no TD3+BC field
+    err = capsys.readouterr().err
+    assert "algo.eta" in err and "algo.alpha" in err and err.count("\n") == 1
+    assert main(["run", "locomotion", *only, "--set", "algo.alpha=3"]) == 0
+    capsys.readouterr()
     cells = tables.select("locomotion", ["hopper-medium", "walker2d-medium", "td3bc"])
     assert [c.key for c in cells] == ["hopper-medium__td3bc", "walker2d-medium__td3bc"]
 

@@ -180,7 +180,7 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):
     data = tmp_path / "data.hdf5"
     shutil.copy(dataset, data)
     # raw rewards: the IQL preset's return-range normalization would scale the overflow away
-    raw = dict(overrides={"reward_normalization": "none"})
+    raw = dict(reward_normalization="none")
     cfg = tiny_config(data, tmp_path / "run", train=dict(steps=20), algo=raw)
     train(cfg)
     write_tiny_dataset(data, reward_scale=1e37)  # same path, rewards whose squares overflow
@@ -230,9 +230,10 @@ def test_resume_refuses_changed_agent_preset(dataset, tmp_path):
         (dict(eval=dict(backend="gpu")), "eval.backend"),
         (dict(sampling=dict(init_noise_scale=2.0)), "init_noise_scale"),
         (dict(algo=dict(name="ppo")), "algo.name"),
-        (dict(algo=dict(overrides={"no_such_field": 1})), "no_such_field"),
+        (dict(algo=dict(no_such_field=1)), r"algo.no_such_field.*valid: .*algo.eta"),
+        (dict(algo=dict(eta="big")), "algo.eta='big': expected float"),
         (
-            dict(algo=dict(name="edp_iql", overrides={"reward_normalization": "zscore"})),
+            dict(algo=dict(name="edp_iql", reward_normalization="zscore")),
             "reward_normalization",
         ),
         (dict(path=None, dataset="hopper-perfect"), "unknown dataset"),
@@ -255,6 +256,26 @@ def test_config_from_dict_rejects_unknown_and_mistyped_keys():
     with pytest.raises(ConfigError, match="expected float"):
         RunConfig.from_dict({"sampling": {"policy_scale": "big"}})
     assert RunConfig.from_dict(RunConfig().to_dict()) == RunConfig()
+
+
+def test_algo_keys_are_the_agents_config_fields():
+    """`algo.FIELD` sets a field of the agent's config class (the rest stay the preset's); a
+    config stored with the earlier `algo.hidden/batch_size/overrides` layout reads the same."""
+    from mjx_edp.run.setup import agent_record
+
+    tree = {"env": {"name": "walker2d"}, "algo": {"name": "td3bc", "alpha": 3.0, "hidden": [64]}}
+    cfg = RunConfig.from_dict(tree).resolve()
+    assert cfg.algo.params == {"alpha": 3.0, "hidden": (64,)}
+    assert cfg.to_dict()["algo"] == {"name": "td3bc", "alpha": 3.0, "hidden": [64]}
+    record = agent_record(cfg)
+    assert record["alpha"] == 3.0 and record["hidden"] == [64] and record["batch_size"] == 256
+    with pytest.raises(ConfigError, match=r"algo.eta.*for td3bc.*valid:.*algo.alpha"):
+        RunConfig.from_dict({**tree, "algo": {"name": "td3bc", "eta": 1.0}}).resolve()
+    auto = RunConfig.from_dict({"algo": {"eta": 0.5}}).resolve()  # hopper: edp_td3's field
+    assert auto.algo.name == "edp_td3" and agent_record(auto)["eta"] == 0.5
+    stored = dict(tree, algo={"name": "td3bc", "hidden": [64], "batch_size": None,
+                              "overrides": {"alpha": 3.0}})  # fmt: skip
+    assert RunConfig.from_stored(stored).resolve().identity() == cfg.identity()
 
 
 def test_dataset_not_fitting_env(tmp_path):
@@ -296,7 +317,7 @@ def test_hydra_composition_and_per_env_defaults(overrides, env, dataset, algo):
         )
     cfg = RunConfig.from_dict(tree).resolve()
     assert (cfg.env.name, cfg.dataset, cfg.algo.name) == (env, dataset, algo)
-    assert cfg.sampling.num_candidates == 8 and cfg.algo.hidden == (64, 64)
+    assert cfg.sampling.num_candidates == 8 and cfg.algo.params["hidden"] == (64, 64)
     assert cfg.eval.episodes >= 100 and cfg.eval.backend == "c"  # auto on CPU
     assert cfg.maze == ("large" if "large" in dataset else "umaze" if env == "ant_maze" else None)
 

@@ -129,7 +129,7 @@ def test_cli_sigkill_then_same_command_resumes_to_equal_metrics(dataset, tmp_pat
 def test_cli_nan_loss_exit_status_and_message(tmp_path):
     data = write_tiny_dataset(tmp_path / "huge.hdf5", episodes=4, horizon=20, reward_scale=1e37)
     # raw rewards: the IQL preset's return-range normalization would scale the overflow away
-    raw = "+algo.overrides.reward_normalization=none"
+    raw = "algo.reward_normalization=none"
     r = _run([*TINY, raw, f"dataset_path={data}", "run_dir=run"], tmp_path)
     assert r.returncode == 3
     assert "Traceback" not in r.stderr + r.stdout

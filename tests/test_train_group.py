@@ -174,7 +174,7 @@ def test_edp_td3_and_diffusion_bc_are_one_program_the_other_edp_algorithms_not(t
     assert group.program_identity(crr) != group.program_identity(cfgs[0])
     assert batch.program_key(crr) != batch.program_key(cfgs[0])
     with_lr = tiny_config(data[0], tmp_path / "lr", algo={"name": "diffusion_bc",
-                          "overrides": {"lr": 1e-4}}, num_seeds=2).resolve()  # fmt: skip
+                          "lr": 1e-4}, num_seeds=2).resolve()  # fmt: skip
     assert group.program_identity(with_lr) != group.program_identity(cfgs[0])
     layout = group.Group(tuple(cfgs))
     assert layout.member_etas == (1.0, 0.0) and layout.etas.tolist() == [1, 1, 0, 0]

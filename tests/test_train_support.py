@@ -81,7 +81,7 @@ def tiny_config(dataset_path, run_dir, **sections) -> RunConfig:
     programs (compiled once per test session through the persistent compilation cache)."""
     cfg = RunConfig(
         env=EnvSection("hopper", episode_length=20),
-        algo=AlgoSection("edp_iql", hidden=(32, 32), batch_size=32),
+        algo=AlgoSection("edp_iql", {"hidden": (32, 32), "batch_size": 32}),
         train=TrainSection(steps=40, chunk=10),
         eval=EvalSection(every=20, episodes=4),
         sampling=dataclasses.replace(RUN_SAMPLING, num_candidates=4, nfe=3),
@@ -91,7 +91,11 @@ def tiny_config(dataset_path, run_dir, **sections) -> RunConfig:
     )
     for name, kw in sections.items():
         value = getattr(cfg, name)
-        if dataclasses.is_dataclass(value):
+        if name == "algo":  # flat, as on the CLI: the name and fields to set over the above
+            kw = dict(kw)
+            algo = AlgoSection(kw.pop("name", value.name), {**value.params, **kw})
+            cfg = dataclasses.replace(cfg, algo=algo)
+        elif dataclasses.is_dataclass(value):
             cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(value, **kw)})
         else:
             cfg = dataclasses.replace(cfg, **{name: kw})

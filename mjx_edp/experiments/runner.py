@@ -184,7 +184,7 @@ def _set(tree: dict, dotted: str, value: Any) -> None:
         if not isinstance(node.get(k), dict):
             raise ExperimentError(f"--set {dotted}: {k!r} is not a group of RunConfig")
         node = node[k]
-    if last not in node:
+    if last not in node and path != ["algo"]:  # algo.*: the agent's fields, checked on resolve
         raise ExperimentError(f"--set {dotted}: unknown key; valid here: {sorted(node)}")
     node[last] = value
 

@@ -3,7 +3,7 @@ trained cell) each table holds, in the order they are run.
 
 Two kinds of cell:
 - a *training* cell is one training run (`mjx_edp.train.loop.train`, every seed under `vmap`) of
-  an algorithm of `mjx_edp/conf/algo/` on a dataset; its summary goes to the table it belongs to;
+  a registered algorithm (`mjx_edp.agents`) on a dataset; its summary goes to the table it belongs to;
 - an *evaluation* cell re-evaluates the saved checkpoints of a training cell (its `source`) with
   other sampler settings, without retraining: Table 6's TD3+BC with EAS, and the C.4 ablations.
 

@@ -24,11 +24,12 @@ import dataclasses
 import json
 import logging
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import jax
 
-from mjx_edp.agents.registry import DEFAULT_AGENT
+from mjx_edp.agents.registry import DEFAULT_AGENT, agent_spec
 from mjx_edp.agents.spec import agent_names
 from mjx_edp.data import catalog
 from mjx_edp.diffusion.samplers import METHODS as SAMPLING_METHODS
@@ -51,10 +52,13 @@ class EnvSection:
 
 @dataclasses.dataclass(frozen=True)
 class AlgoSection:
+    """The agent, and the fields of its config class that the run sets: `algo.eta=0.5`,
+    `algo.hidden=[64,64]`, `algo.batch_size=128` (any field of `agent_spec(name).config_class`,
+    type-checked against it). A field not set is the preset's (Table 3, per task family:
+    `agents.config`). In a config tree the section is flat: `{"name": ..., field: value, ...}`."""
+
     name: str = "auto"
-    hidden: tuple[int, ...] | None = None  # None -> the preset's 3 x 256
-    batch_size: int | None = None  # None -> the preset's 256
-    overrides: dict[str, Any] = dataclasses.field(default_factory=dict)  # any agent-config field
+    params: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,12 +144,18 @@ class RunConfig:
 
     @classmethod
     def from_stored(cls, tree: dict[str, Any]) -> RunConfig:
-        """`from_dict` of a config a run or a summary recorded. One written before
+        """`from_dict` of a config a run or a summary recorded. One written when the agent's fields
+        were `algo.hidden`, `algo.batch_size` and `algo.overrides.*` reads as those `algo.*`
+        fields. One written before
         `sampling.spacing` and `sampling.t_end` were keys ran with the sampler of that time,
         time-uniform steps ending at 1e-3, and one written before `sampling.clip_denoised` clipped:
         it keeps that sampler whatever the defaults are now. One resolved on an accelerator before `eval.policy_block` stayed None there recorded a block of all
         its `eval.episodes`: that is no block, for any episode count (how the episodes are
         batched, never which ones)."""
+        algo = tree.get("algo")
+        if isinstance(algo, dict) and "overrides" in algo:  # before algo.FIELD keys
+            sets = {k: algo[k] for k in ("hidden", "batch_size") if algo.get(k) is not None}
+            tree = {**tree, "algo": {"name": algo.get("name", "auto"), **algo["overrides"], **sets}}
         sampling = tree.get("sampling")
         if isinstance(sampling, dict):
             tree = {**tree, "sampling": {**_STORED_SAMPLING, **sampling}}
@@ -159,7 +169,9 @@ class RunConfig:
         return dataclasses.replace(self, sampling=dataclasses.replace(self.sampling, **overrides))
 
     def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        d = json.loads(json.dumps(dataclasses.asdict(self)))
+        d["algo"] = {"name": d["algo"]["name"], **d["algo"]["params"]}  # flat, as the CLIs set it
+        return d
 
     @property
     def env_spec(self) -> EnvSpec:
@@ -177,9 +189,7 @@ class RunConfig:
             dataset = self.env_spec.default_dataset
         algo = self.algo
         if algo.name == "auto":
-            algo = dataclasses.replace(algo, name=DEFAULT_AGENT[self.family])
-        if algo.hidden is not None:
-            algo = dataclasses.replace(algo, hidden=tuple(int(h) for h in algo.hidden))
+            algo = dataclasses.replace(algo, name=self.agent_name)
         ev = self.eval
         if ev.backend == "auto":
             ev = dataclasses.replace(ev, backend="c" if jax.default_backend() == "cpu" else "mjx")
@@ -202,6 +212,11 @@ class RunConfig:
         out = dataclasses.replace(self, dataset=dataset, algo=algo, train=train, eval=ev)
         out.validate_resolved()
         return out
+
+    @property
+    def agent_name(self) -> str:
+        """`algo.name`, with `auto` read as the paper's agent for the env's family."""
+        return DEFAULT_AGENT[self.family] if self.algo.name == "auto" else self.algo.name
 
     def chunk_intervals(self) -> tuple[int, int, int]:
         """The step counts a chunk must divide: the loop evaluates every `eval.every` updates,
@@ -228,9 +243,9 @@ class RunConfig:
             ("sampling.num_candidates", self.sampling.num_candidates),
         ):
             _positive(key, value)
+        self.validate_algo()
         for key, value in (
             ("env.episode_length", self.env.episode_length),
-            ("algo.batch_size", self.algo.batch_size),
             ("train.checkpoint_every", self.train.checkpoint_every),
             ("train.keep_checkpoints", self.train.keep_checkpoints),
             ("eval.policy_block", self.eval.policy_block),
@@ -247,12 +262,27 @@ class RunConfig:
             raise ConfigError(f"sampling.policy_scale={self.sampling.policy_scale}: must be > 0")
         if not 0.0 < self.sampling.t_end < 1.0:
             raise ConfigError(f"sampling.t_end={self.sampling.t_end}: must be in (0, 1)")
-        if self.algo.hidden is not None and (
-            len(self.algo.hidden) == 0 or any(int(h) <= 0 for h in self.algo.hidden)
-        ):
-            raise ConfigError(f"algo.hidden={list(self.algo.hidden)}: positive layer widths")
         if self.eval.backend == "c" and jax.default_backend() != "cpu":
             raise ConfigError("eval.backend=c runs MuJoCo C on the host: use it on CPU only")
+
+    def validate_algo(self) -> None:
+        """`algo.*`: fields of the agent's config class, of its types."""
+        name = self.agent_name
+        cls = agent_spec(name).config_class
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(self.algo.params) - set(fields))
+        if unknown:
+            raise ConfigError(
+                f"unknown key(s) {['algo.' + k for k in unknown]} for {name} "
+                f"({cls.__name__}); valid: {['algo.' + k for k in ('name', *fields)]}"
+            )
+        for key, value in self.algo.params.items():
+            check_type(f"algo.{key}", value, fields[key].type)
+        hidden = self.algo.params.get("hidden")
+        if hidden is not None and (len(hidden) == 0 or any(int(h) <= 0 for h in hidden)):
+            raise ConfigError(f"algo.hidden={list(hidden)}: positive layer widths")
+        if self.algo.params.get("batch_size") is not None:
+            _positive("algo.batch_size", self.algo.params["batch_size"])
 
     def validate_parallel(self) -> None:
         """The `parallel` keys alone; touches no device (it runs before jax.distributed)."""
@@ -346,6 +376,8 @@ def _build(default, tree: dict[str, Any] | None, prefix: str):
     """`default` (a config dataclass instance) with the keys of `tree` replaced, recursively: a
     section keeps its own defaults where they differ from its class's (`RUN_SAMPLING`)."""
     tree = dict(tree or {})
+    if isinstance(default, AlgoSection):
+        return _build_algo(default, tree)
     fields = {f.name: f for f in dataclasses.fields(default)}
     unknown = sorted(set(tree) - set(fields))
     if unknown:
@@ -359,14 +391,24 @@ def _build(default, tree: dict[str, Any] | None, prefix: str):
             if value is not None and not isinstance(value, dict):
                 raise ConfigError(f"{prefix}{name} must be a group of keys, got {value!r}")
             kw[name] = _build(current, value, f"{prefix}{name}.")
-        elif name == "hidden" and value is not None:
-            kw[name] = tuple(value) if isinstance(value, (list, tuple)) else (value,)
-        elif name == "overrides":
-            kw[name] = dict(value or {})
         else:
             check_type(f"{prefix}{name}", value, fields[name].type)
             kw[name] = value
     return dataclasses.replace(default, **kw)
+
+
+def _build_algo(default: AlgoSection, tree: dict[str, Any]) -> AlgoSection:
+    """The flat `algo` tree: `name` and the agent's config fields (checked by `validate_algo`,
+    which knows the agent). A list becomes a tuple (config fields are hashable: `hidden`); Hydra's
+    "???" (a field its `algo` group lists but the command did not set) is no value."""
+    name = tree.pop("name", default.name)
+    check_type("algo.name", name, "str")
+    params = dict(default.params)
+    for key, value in tree.items():
+        if value == "???":
+            continue
+        params[key] = tuple(value) if isinstance(value, list) else value
+    return AlgoSection(name, params)
 
 
 _TYPES = {"int": int, "float": (int, float), "str": str, "bool": bool}

@@ -75,7 +75,7 @@ def choose(cfg: RunConfig, agent: dict | None = None) -> tuple[Path, bool]:
             raise ConfigError(
                 f"run_dir={explicit} was trained with other agent settings than "
                 f"{cfg.algo.name}'s preset now gives ({'; '.join(diff[:5])}); to resume it "
-                "pass its values as algo.overrides, or choose another run_dir/name for a new run"
+                "set its values as algo.FIELD=VALUE, or choose another run_dir/name for a new run"
             )
     return path, True
 

@@ -24,19 +24,15 @@ log = logging.getLogger(__name__)
 
 
 def build_agent(cfg: RunConfig) -> Agent:
-    overrides = dict(cfg.algo.overrides)
-    if cfg.algo.hidden is not None:
-        overrides["hidden"] = tuple(cfg.algo.hidden)
-    if cfg.algo.batch_size is not None:
-        overrides["batch_size"] = cfg.algo.batch_size
-    if "hidden" in overrides:
-        overrides["hidden"] = tuple(int(h) for h in overrides["hidden"])
+    """The agent of `algo.name` (`auto`: the family's), its preset with the `algo.*` fields set."""
+    cfg.validate_algo()  # unknown or mistyped fields, named
+    params = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.algo.params.items()}
+    if "hidden" in params:
+        params["hidden"] = tuple(int(h) for h in params["hidden"])
     try:
-        return make_agent(cfg.algo.name, family=cfg.family, **overrides)
-    except TypeError as e:  # an override that is no field of the agent's config
-        raise ConfigError(f"algo.overrides {sorted(overrides)} for {cfg.algo.name}: {e}") from None
-    except ValueError as e:
-        raise ConfigError(f"algo {cfg.algo.name}: {e}") from None
+        return make_agent(cfg.agent_name, family=cfg.family, **params)
+    except ValueError as e:  # a value the preset refuses (reward_normalization=zscore)
+        raise ConfigError(f"algo {cfg.agent_name}: {e}") from None
 
 
 def agent_identity(cfg: RunConfig) -> dict:
@@ -52,7 +48,7 @@ def agent_identity(cfg: RunConfig) -> dict:
 
 
 def agent_record(cfg: RunConfig) -> dict:
-    """The agent's resolved hyper-parameters (its preset plus `algo.overrides`) as JSON values:
+    """The agent's resolved hyper-parameters (its preset plus the `algo.*` fields) as JSON values:
     kept in a run's config.json, so that a resume notices a preset that changed meanwhile."""
     return json.loads(json.dumps(dataclasses.asdict(build_agent(cfg).config)))
 

@@ -1,2 +1,0 @@
-# edp_iql on ant_maze, edp_td3 on locomotion (the paper's choices)
-name: auto

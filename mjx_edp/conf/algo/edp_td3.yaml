@@ -1,1 +1,0 @@
-name: edp_td3

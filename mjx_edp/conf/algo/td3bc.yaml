@@ -1,1 +1,0 @@
-name: td3bc
