@@ -132,6 +132,16 @@ def test_hydra_dir_keys_and_what_to_set_instead():
     assert "name=" in hydra_dir_error(["hydra.sweep.subdir=${seed}"])
 
 
+def test_algo_keys_the_agent_has_not_are_named_before_hydra():
+    from mjx_edp.train.__main__ import algo_key_error
+
+    assert algo_key_error(["algo=td3bc", "algo.alpha=3", "algo.hidden=[64]"]) is None
+    assert algo_key_error(["algo.eta=0.5"]) is None  # auto: EDP's field
+    msg = algo_key_error(["env=walker2d", "algo=td3bc", "+algo.eta=1"])
+    assert msg.startswith("algo.eta: no field of algo=td3bc's config") and "algo.alpha" in msg
+    assert algo_key_error(["-m", "algo=td3bc,edp_td3", "algo.eta=1"]) is None  # a sweep: Hydra's
+
+
 # ------------------------------------------------------------------ data info --jsonl
 
 

@@ -43,9 +43,29 @@ def hydra_dir_error(argv: list[str]) -> str | None:
     return None
 
 
+def algo_key_error(argv: list[str]) -> str | None:
+    """The message refusing an `algo.FIELD=` that is no field of the chosen agent's config, or
+    None: said here with the valid fields (Hydra would only say the key is not in its node)."""
+    from mjx_edp.agents.spec import agent_names
+    from mjx_edp.conf import algo_node
+
+    keys = [a.split("=", 1)[0].lstrip("+~") for a in argv if "=" in a]
+    choices = [a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] == "algo"]
+    name = choices[-1] if choices else "auto"
+    if name not in ("auto", *agent_names()):  # a sweep or an unknown name: Hydra's to say
+        return None
+    node = algo_node(name)
+    unknown = [k for k in keys if k.startswith("algo.") and k[5:] not in node]
+    if not unknown:
+        return None
+    valid = ", ".join(f"algo.{f}" for f in node)
+    return f"{', '.join(unknown)}: no field of algo={name}'s config; valid: {valid}"
+
+
 def main() -> None:
-    """The CLI: refuses Hydra's directory keys before Hydra creates them, then runs Hydra."""
-    error = hydra_dir_error(sys.argv[1:])
+    """The CLI: refuses Hydra's directory keys before Hydra creates them, and `algo.*` keys the
+    agent has not, then runs Hydra."""
+    error = hydra_dir_error(sys.argv[1:]) or algo_key_error(sys.argv[1:])
     if error is not None:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
