@@ -241,9 +241,7 @@ def _main(args: EvalArgs) -> int:
         text += f"\n| run | step | batched (ours, {backend} physics) | Gymnasium | difference | z | agree |\n|---|---|---|---|---|---|---|\n"
         checks = []
         for r, res in zip(runs, results, strict=True):
-            from mjx_edp.run.setup import build_agent, eval_sampling
-
-            agent = build_agent(r.config)
+            agent = r.spec.agent
             state = jax.tree.map(lambda x: x[-1, 0], r.states)  # last checkpoint, seed 0
             length = r.config.env.episode_length or 1000
             g = gym_rollouts(
@@ -251,7 +249,7 @@ def _main(args: EvalArgs) -> int:
                 length,
                 agent.act,
                 state,
-                eval_sampling(r.config, agent),
+                r.spec.sampling,
                 args.gym_episodes,
                 args.seed or 0,
             )

@@ -22,7 +22,7 @@ from mjx_edp.eval import metrics as em
 from mjx_edp.eval.evaluator import make_evaluator, over_policies
 from mjx_edp.run import checkpoint as ck
 from mjx_edp.run.config import ConfigError, RunConfig
-from mjx_edp.run.setup import agent_identity, build_agent, build_env, eval_sampling
+from mjx_edp.run.setup import RunSpec, agent_identity, build_env
 from mjx_edp.run.state import abstract_state, eval_key
 
 
@@ -34,6 +34,12 @@ class RunCheckpoints:
     states: object  # agent states, leaves (len(steps), num_seeds, ...)
     obs_dim: int
     act_dim: int
+    # What `config` derives (agent, sampler); rebuilt when a copy has another config.
+    spec: RunSpec | None = dataclasses.field(default=None, compare=False, repr=False)
+
+    def __post_init__(self):
+        if self.spec is None or self.spec.cfg is not self.config:
+            self.spec = RunSpec(self.config)
 
 
 def select_steps(available: list[int], which: str | list[int]) -> list[int]:
@@ -60,11 +66,12 @@ def load_run(path: str | Path, which: str | list[int] = "all") -> RunCheckpoints
     steps = select_steps(available, [step] if step is not None else which)
     meta = mngr.read_meta(steps[0])
     obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
-    target = abstract_state(cfg, build_agent(cfg), obs_dim, act_dim)
+    spec = RunSpec(cfg)
+    target = abstract_state(cfg, spec.agent, obs_dim, act_dim)
     states = [mngr.restore(s, target)[0].agent for s in steps]
     mngr.close()
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *states)
-    return RunCheckpoints(run_dir, cfg, steps, stacked, obs_dim, act_dim)
+    return RunCheckpoints(run_dir, cfg, steps, stacked, obs_dim, act_dim, spec)
 
 
 # Sampler settings that enter the policy only as multipliers, so they can be traced values
@@ -77,7 +84,7 @@ def with_sampling(run: RunCheckpoints, overrides: dict) -> RunCheckpoints:
     """The run with its `sampling.*` fields replaced and validated (`mjx_edp.eval sampling.*=`,
     `scripts/antmaze_failures.py --num-candidates`); a run whose agent acts with a deterministic
     actor has no sampler to change and is refused."""
-    if build_agent(run.config).eval_sampling is None:
+    if run.spec.sampling is None:
         raise ConfigError(
             f"{run.run_dir}: {run.config.algo.name} acts with a deterministic actor, it has no "
             "sampler to change; drop the sampling.* keys for this run"
@@ -123,9 +130,11 @@ def _group_programs(runs: list[RunCheckpoints], seed: int | None):
     for i, r in enumerate(runs):
         groups.setdefault(program_key(r.config), []).append(i)
     for idx in groups.values():
-        cfg = runs[idx[0]].config
-        agent = build_agent(cfg)
-        sampling = eval_sampling(cfg, agent)
+        cfg, agent, sampling = (
+            runs[idx[0]].config,
+            runs[idx[0]].spec.agent,
+            runs[idx[0]].spec.sampling,
+        )
         # (ckpts, seeds, ...) of every run of the group, flattened to one policy axis
         flat = [jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), runs[i].states) for i in idx]
         # One structure for all: the agents' static configs may differ in what the program
@@ -136,7 +145,7 @@ def _group_programs(runs: list[RunCheckpoints], seed: int | None):
         states = jax.tree.map(lambda *x: jnp.concatenate(x), *flat)
         keys = jnp.concatenate([policy_keys(runs[i], seed) for i in idx])
         act = agent.act
-        knobs = [_knobs(eval_sampling(runs[i].config, agent)) for i in idx] if sampling else []
+        knobs = [_knobs(runs[i].spec.sampling) for i in idx] if sampling else []
         if len(set(knobs)) > 1:  # else compiled in, as the training run's evaluation has them
             act = with_runtime_sampling(agent.act)
             per_policy = np.repeat(np.asarray(knobs, np.float32), sizes, axis=0)

@@ -77,7 +77,7 @@ from mjx_edp.run.config import (
     TrainSection,
 )
 from mjx_edp.run.rundir import _diff
-from mjx_edp.run.setup import build_agent
+from mjx_edp.run.setup import RunSpec
 
 log = logging.getLogger(__name__)
 
@@ -560,7 +560,6 @@ def _run_cells(cells: tuple[Cell, ...], s: Settings, on_chunk, deadline: float |
 def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | None) -> list[Path]:
     """Train the cells (one program) unless finished, then write each one's summary."""
     from mjx_edp.experiments.group import train_group
-    from mjx_edp.run.setup import eval_sampling
 
     cfgs = [train_config(c, s) for c in cells]
     # A finished run is not compiled again.
@@ -594,7 +593,7 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
     deferred = _deferred_evaluation(cfgs, s.final_episodes, s.one_sample)
     trajectories = {i: d["trajectory"] for i, d in deferred.items() if "trajectory" in d}
     trajectories |= _last_trajectories(cfgs, skip=set(trajectories))
-    sampling = eval_sampling(cfgs[0], build_agent(cfgs[0]))
+    sampling = RunSpec(cfgs[0]).sampling
     record = None if sampling is None else dataclasses.asdict(sampling)
     out = []
     for i, (cell, cfg) in enumerate(zip(cells, cfgs, strict=True)):
@@ -659,9 +658,7 @@ def _programs_of_plan(
     for n, part in sorted(by_episodes.items()):
         # ant-maze torso paths only where a run's last step is evaluated (the report's picture)
         xy = record_xy and any(cfgs[i].train.steps in xs for i, xs in part)
-        sampled = [
-            k for k, (i, _) in enumerate(part) if build_agent(cfgs[i]).eval_sampling is not None
-        ]
+        sampled = [k for k, (i, _) in enumerate(part) if RunSpec(cfgs[i]).sampling is not None]
         out.append((n, part, xy, sampled))
     return out
 

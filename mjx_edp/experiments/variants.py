@@ -25,7 +25,7 @@ from mjx_edp.eval import batch
 from mjx_edp.eval import metrics as em
 from mjx_edp.run import checkpoint as ck
 from mjx_edp.run.config import RunConfig
-from mjx_edp.run.setup import build_agent, build_env, eval_sampling
+from mjx_edp.run.setup import RunSpec, build_env
 
 
 def last_checkpoints(run_dir, window: int = em.RAT_WINDOW) -> list[int]:
@@ -47,7 +47,7 @@ def eas_sampling(cfg: RunConfig) -> SamplingConfig:
 
 def eas_record(cfg: RunConfig) -> dict:
     """What a TD3+BC + EAS summary records as its sampler (only these fields are used)."""
-    agent = build_agent(cfg).config
+    agent = RunSpec(cfg).agent.config
     return {
         "method": "eas_over_gaussian_perturbations",
         "num_candidates": cfg.sampling.num_candidates,
@@ -82,7 +82,7 @@ def evaluate_overridden_many(
         None,
         backend or default_backend(),
     )
-    samplings = [_plain(eval_sampling(c, build_agent(c))) for c in cfgs]
+    samplings = [_plain(RunSpec(c).sampling) for c in cfgs]
     return ([r["scores"] for r in results], samplings), timing
 
 
@@ -93,8 +93,7 @@ def evaluate_with_sampling(
     backend: str | None = None,
 ) -> tuple[np.ndarray, dict]:
     """As `evaluate_overridden`, with the sampler given instead of taken from the config."""
-    cfg = run.config
-    agent = build_agent(cfg)
+    cfg, agent = run.config, run.spec.agent
     env = build_env(cfg, backend=backend or default_backend())
     states = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), run.states)
     keys = batch.policy_keys(run, None)

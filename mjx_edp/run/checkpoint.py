@@ -20,7 +20,7 @@ import orbax.checkpoint as ocp
 from mjx_edp.agents.registry import Agent
 from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.run.config import RunConfig
-from mjx_edp.run.setup import build_agent, eval_sampling
+from mjx_edp.run.setup import RunSpec
 from mjx_edp.run.state import TrainState, abstract_state
 
 CONFIG_FILE = "config.json"
@@ -160,9 +160,7 @@ def load_policy(path: str | os.PathLike, step: int | None = None) -> Policy:
         raise CheckpointError(f"{run_dir}: no checkpoint at step {step}; have {steps}")
     meta = ckpt.read_meta(step)
     obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
-    agent = build_agent(cfg)
-    state, meta = ckpt.restore(step, abstract_state(cfg, agent, obs_dim, act_dim))
+    spec = RunSpec(cfg)
+    state, meta = ckpt.restore(step, abstract_state(cfg, spec.agent, obs_dim, act_dim))
     ckpt.close()
-    return Policy(
-        cfg, agent, state, step, eval_sampling(cfg, agent), obs_dim, act_dim, meta, run_dir
-    )
+    return Policy(cfg, spec.agent, state, step, spec.sampling, obs_dim, act_dim, meta, run_dir)

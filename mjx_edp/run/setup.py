@@ -1,9 +1,12 @@
 """From a resolved `RunConfig` to the objects a run needs: the agent, the evaluation env, the
-evaluation sampler, and the on-device dataset (checked against the env)."""
+evaluation sampler, and the on-device dataset (checked against the env). `RunSpec` holds what a
+config derives, each built once: a loaded run (`eval.batch.RunCheckpoints`), a policy and the
+training loop keep one instead of deriving the agent again where they use it."""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -18,9 +21,31 @@ from mjx_edp.data.d4rl import qlearning_transitions
 from mjx_edp.data.errors import DatasetError
 from mjx_edp.diffusion.samplers import SamplingConfig
 from mjx_edp.envs.registry import make as make_env
+from mjx_edp.envs.spec import EnvSpec
 from mjx_edp.run.config import ConfigError, RunConfig
 
 log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """A resolved config and what it derives, each built on first use and kept: the agent (its
+    preset with the `algo.*` fields), the env's spec (shapes, scores, flags) and the evaluation
+    sampler (None: a deterministic actor)."""
+
+    cfg: RunConfig
+
+    @functools.cached_property
+    def agent(self) -> Agent:
+        return build_agent(self.cfg)
+
+    @property
+    def env(self) -> EnvSpec:
+        return self.cfg.env_spec
+
+    @functools.cached_property
+    def sampling(self) -> SamplingConfig | None:
+        return eval_sampling(self.cfg, self.agent)
 
 
 def build_agent(cfg: RunConfig) -> Agent:

@@ -40,11 +40,10 @@ from mjx_edp.run import checkpoint as ck
 from mjx_edp.run import rundir, runinfo
 from mjx_edp.run.config import ConfigError, RunConfig
 from mjx_edp.run.setup import (
+    RunSpec,
     agent_record,
-    build_agent,
     build_env,
     data_digest,
-    eval_sampling,
     load_dataset,
     obs_stats,
     scale_rewards,
@@ -122,8 +121,8 @@ def train_program(
             "on a shared file system"
         )
     cfgs = [c.resolve() for c in cfgs]
-    agent = build_agent(cfgs[0])
-    shapes = cfgs[0].env_spec
+    spec = RunSpec(cfgs[0])  # what the members share: agent, env spec, evaluation sampler
+    agent, shapes = spec.agent, spec.env
     obs_dim, act_dim = shapes.obs_dim, shapes.act_dim
     datasets, digests = [], []
     for i, c in enumerate(cfgs):  # fails before any file is touched
@@ -151,7 +150,7 @@ def train_program(
             RunRecord.prepare(c, d, agent_record(c))
         _sync("mjx_edp.train.run_dir")
     resume_step = chosen[0][2]
-    sampling = eval_sampling(cfg, agent)
+    sampling = spec.sampling
     # on every process after the choice: opening checkpoints is itself collective (orbax)
     records = [
         RunRecord.open(c, d, resuming) for c, (d, resuming, _) in zip(cfgs, chosen, strict=True)
