@@ -291,7 +291,11 @@ def test_sampler_overrides_are_applied_and_recorded(runs, tmp_path, capsys):
         assert not (tmp_path / "bad").exists()
     # the same check as a library call (scripts/antmaze_failures.py --num-candidates uses it)
     run = batch.load_run(a, [40])
-    assert batch.with_sampling(run, {"num_candidates": 1}).config.sampling.num_candidates == 1
+    one = batch.with_sampling(run, {"num_candidates": 1})
+    assert one.config.sampling.num_candidates == 1
+    # a run's spec is built once and follows its config: the sampler of the copy is the copy's
+    assert run.spec.agent is run.spec.agent and run.spec.sampling.num_candidates == 4
+    assert one.spec.sampling.num_candidates == 1 and one.spec.cfg is one.config
     with pytest.raises(ConfigError, match="sampling.num_candidates"):
         batch.with_sampling(run, {"num_candidates": 0})
     td3bc = dataclasses.replace(run.config, algo=dataclasses.replace(run.config.algo, name="td3bc"))
