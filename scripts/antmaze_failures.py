@@ -30,7 +30,7 @@ from mjx_edp.envs import mazes
 from mjx_edp.envs.ant_maze import upside_down
 from mjx_edp.eval import batch
 from mjx_edp.run.config import ConfigError
-from mjx_edp.run.setup import build_agent, build_env, eval_sampling
+from mjx_edp.run.setup import build_env
 
 NEAR = 1.0  # metres from the relabel goal that count as "got there"
 
@@ -51,10 +51,8 @@ def rollout(
             run = batch.with_sampling(run, {"num_candidates": num_candidates})
         except ConfigError as e:
             raise SystemExit(f"error: {e}") from None
-    cfg = run.config
-    agent = build_agent(cfg)
+    cfg, agent, sampling = run.config, run.spec.agent, run.spec.sampling
     env = build_env(cfg, backend="c")
-    sampling = eval_sampling(cfg, agent)
     state = jax.tree.map(lambda x: x[0, seed_index], run.states)
     reset, step_fn = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
     act = jax.jit(lambda s, o, k: agent.act(s, o, k, sampling))

@@ -22,7 +22,6 @@ import numpy as np
 from mjx_edp.agents import edp
 from mjx_edp.data import registry
 from mjx_edp.eval import batch
-from mjx_edp.run.setup import build_agent, eval_sampling
 
 
 def main(argv=None) -> int:
@@ -37,7 +36,7 @@ def main(argv=None) -> int:
     state = jax.tree.map(lambda x: x[0, args.seed_index], run.states)
     if not isinstance(state, edp.EDPState):
         raise SystemExit(f"error: {args.run} is a {cfg.algo.name} run; this looks at EDP's EAS")
-    sampling = eval_sampling(cfg, build_agent(cfg))
+    sampling = run.spec.sampling
     data = registry.load_transitions(cfg.dataset_path or cfg.dataset)
     rows = np.linspace(0, len(data.obs) - 1, args.states).astype(int)
     obs, act = jnp.asarray(np.asarray(data.obs)[rows]), jnp.asarray(np.asarray(data.action)[rows])
