@@ -316,6 +316,51 @@ def test_stop_early_budget_stops_a_run_that_cannot_finish(iql_run, monkeypatch):
     fits(100)  # t=220: the end (never stopped there)
 
 
+def test_stop_early_waits_for_a_tenth_of_the_run(iql_run, monkeypatch):
+    """A pace over fewer than a tenth of the run's steps projects nothing: the first
+    checkpoints' saves (and a compile beside them) are not the run's pace."""
+    s, cell, *_ = iql_run
+    cfg = runner.train_config(cell, dataclasses.replace(s, steps=1000))  # checkpoints every 20
+    clock = iter([0.0, 50.0, 60.0])
+    monkeypatch.setattr(runner.time, "perf_counter", lambda: next(clock))
+    hook = runner._budget_hook(cfg, 500.0, None, stop_early=True)
+    hook(20)  # t=0: the first checkpoint
+    hook(40)  # t=50: 20 steps, too few to project from (it would say 2,400 s)
+    with pytest.raises(runner._OutOfTime, match="past the time budget"):
+        hook(120)  # t=60: 100 steps in 60 s, 880 to go -> ends at 588 > 500
+
+
+def test_a_stop_waits_for_the_compile_ahead(iql_run, tmp_path, monkeypatch):
+    """A run stopped by the time budget while the evaluation compiles beside it returns only
+    once that compile has ended: XLA aborts a process that exits under a compile in flight."""
+    import threading
+    import time
+
+    from mjx_edp.experiments import group
+
+    s, cell, *_ = iql_run
+    d = dataclasses.replace(
+        s, root=str(tmp_path / "runs"), metrics=str(tmp_path / "metrics"),
+        deferred_eval=True, compile_ahead=True,
+    )  # fmt: skip
+    started, ended = threading.Event(), []
+
+    def compiling(self):
+        started.set()
+        time.sleep(0.5)
+        ended.append(self.stopped.is_set())
+
+    def stopped_by_the_budget(cfgs, on_chunk=None):
+        assert started.wait(10)
+        raise runner._OutOfTime(20, "time budget spent")
+
+    monkeypatch.setattr(runner._CompileAhead, "run", compiling)
+    monkeypatch.setattr(group, "train_group", stopped_by_the_budget)
+    out = runner.run((cell,), d, echo=lambda _: None)
+    assert out.stopped and ended == [True]
+    assert not any(t.name == "compile-ahead" for t in threading.enumerate())
+
+
 def test_evaluation_cells_run_right_after_their_group():
     """A group's evaluation cells come before the next group, not after it (a later group cut by
     the time budget on a scratch disk must not take them along)."""

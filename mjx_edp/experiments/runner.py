@@ -428,6 +428,8 @@ def _budget_hook(cfg: RunConfig, deadline: float | None, on_chunk, stop_early: b
             first.append((step, now))
             return
         step0, t0 = first[0]
+        if step - step0 < cfg.train.steps // 10:
+            return  # a pace over a few checkpoints is noise: the first saves, a compile beside it
         end = now + (now - t0) / (step - step0) * (cfg.train.steps - step)
         if end > deadline:
             raise _OutOfTime(
@@ -586,7 +588,10 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
             train_group(group, on_chunk=hook)
         except BaseException:
             if ahead is not None:
-                ahead.stopped.set()  # a daemon: it ends with the process if mid-compile
+                # a compile in flight cannot be cut short, and the process must not exit under
+                # it (XLA aborts): the stop waits for it (the unused evaluation reserve)
+                ahead.stopped.set()
+                ahead.join()
             raise
         if ahead is not None:
             ahead.join()  # its programs are the evaluation's next
@@ -771,7 +776,7 @@ class _CompileAhead(threading.Thread):
                     return
                 runs = [_standing_in(first[i], xs) for i, xs in part]
                 self.seconds += batch.precompile(runs, n, None, backend, record_xy=xy)
-                if self.one_sample and sampled:
+                if self.one_sample and sampled and not self.stopped.is_set():
                     ones = [batch.with_sampling(runs[k], ONE_SAMPLE) for k in sampled]
                     self.seconds += batch.precompile(ones, n, None, backend)
                 log.info("compiled ahead the evaluation at %d episodes (%.1f s so far)", n,
