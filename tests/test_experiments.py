@@ -84,9 +84,22 @@ def test_plans_cover_the_issue():
         assert sorted(g.get("policy_scale", -1) for g in got) == [-1] * 4 + [0.5, 1.0, 1.5, 2.0]
         assert sorted(g.get("init_noise_scale", -1) for g in got) == [-1] * 4 + [0, 0.25, 0.5, 1]
         assert all(g["num_candidates"] == 1 for g in got)
+    # The samplers at 15 NFE, each with EAS-50 and one sample, on EDP-TD3's checkpoints of three
+    # medium-expert datasets, a medium and a medium-replay one.
+    smp = tables.TABLES["samplers"]
+    assert len(smp) == 5 * 4 * 2 and all(c.source_algo == "edp_td3" for c in smp)
+    assert {d.rsplit("-", 1)[-1] for d in tables.SAMPLER_DATASETS} >= {"expert", "medium", "replay"}
+    for d in tables.SAMPLER_DATASETS:
+        got = [dict(c.sampling) for c in smp if c.dataset == d]
+        assert all(g["nfe"] == 15 for g in got)
+        assert sorted(g["num_candidates"] for g in got) == [1] * 4 + [50] * 4
+        assert {(g["method"], g["spacing"]) for g in got} == {
+            ("dpm_solver", "time_uniform"), ("dpm_solver", "time_quadratic"),
+            ("dpm_solver_pp_2m", "logsnr"), ("dpm_solver_pp_3s", "time_quadratic"),
+        }  # fmt: skip
     # One summary file per cell: (table, key) unique over all tables.
     files = [(c.table, c.key) for c in tables.cells_of("all")]
-    assert len(files) == len(set(files)) == 45 + 24 + 9 + 72
+    assert len(files) == len(set(files)) == 45 + 24 + 9 + 72 + 40
     # Evaluation cells come after their training cell.
     order = tables.with_sources(tables.TABLES["ablations"][:3])
     assert order[0] == Cell("locomotion", "hopper-medium", "edp_td3") and len(order) == 4
@@ -402,6 +415,53 @@ def test_ablation_cell_reevaluates_checkpoints(iql_run):
         assert {k: getattr(sampling, k) for k, _ in c.sampling} == dict(c.sampling)
 
 
+def test_sampler_cells_reevaluate_checkpoints_with_their_own_program_cost(iql_run, tmp_path):
+    """Two cells of the samplers' kind on one run: evaluated in one call, each with its own
+    compiled program (another method, another spacing), whose run time its summary keeps; the
+    overrides of every samplers cell reach the sampler the evaluator builds."""
+    s, cell, *_ = iql_run
+    d = dataclasses.replace(s, metrics=str(tmp_path / "metrics"))
+    few = (("nfe", 3), ("num_candidates", 1))
+    cells = (
+        Cell("samplers", "hopper-medium", "edp_iql_pp3s", "edp_iql",
+             (*tables.POLICY_SAMPLERS["pp3s_time_quadratic"], *few)),
+        Cell("samplers", "hopper-medium", "edp_iql_pp2m", "edp_iql",
+             (*tables.POLICY_SAMPLERS["pp2m_logsnr"], *few)),
+    )  # fmt: skip
+    out = runner.run(cells, d, echo=lambda _: None)
+    assert out.done[-2:] == [c.key for c in cells]  # after the source's summary, in this dir
+    got = [json.loads(sm.summary_path(d.metrics, c).read_text()) for c in cells]
+    for c, g in zip(cells, got, strict=True):
+        assert {k: g["sampling"][k] for k, _ in c.sampling} == dict(c.sampling)
+        assert g["cost"]["programs"] == 2 and g["cost"]["program"]["runs"] == 1
+        assert 0 < g["cost"]["program"]["run_s"] < g["cost"]["wall_s"]
+    assert got[0]["scores_per_seed"] != got[1]["scores_per_seed"]  # two samplers, two scores
+    cfg = runner.train_config(tables.TABLES["samplers"][0], s)
+    for c in tables.TABLES["samplers"]:
+        sampling = eval_sampling(cfg.with_sampling(**dict(c.sampling)), build_agent(cfg))
+        assert {k: getattr(sampling, k) for k, _ in c.sampling} == dict(c.sampling)
+
+
+def test_report_shows_the_samplers_and_their_cost():
+    def cell(mean, run_s):
+        rat = {"mean": mean, "std": 1.0, "per_seed": []}
+        cost = {"program": {"run_s": run_s}, "device_kind": "NVIDIA H100", "device_count": 1}
+        return {"rat": rat, "cost": cost}
+
+    sums = {t: {} for t in report.TABLES}
+    for i, d in enumerate(tables.SAMPLER_DATASETS):
+        sums["samplers"][f"{d}__{tables.sampler_name('pp3s_time_quadratic', 50)}"] = cell(
+            40.0 + i, 10.0 + i
+        )
+    lines = report.samplers_section(sums)
+    row = next(x for x in lines if x.startswith("| hopper-medium-expert |")).rstrip(" |")
+    assert row.split(" | ")[7:9] == ["40.0 ± 1.0", "—"]  # 3S EAS-50 measured, one sample not
+    avg = next(x for x in lines if x.startswith("| **average** |"))
+    assert avg.split(" | ")[7] == "42.0" and avg.split(" | ")[1] == "—"
+    cost = next(x for x in lines if x.startswith("| DPM-Solver++ 3S, time-quadratic | 15 | 50 |"))
+    assert "| 5 | 12.0 s | NVIDIA H100 x1 |" in cost
+
+
 def test_evaluation_cell_of_a_run_whose_checkpoints_are_gone_is_blocked(iql_run, tmp_path):
     """The source is summarised (done) but this machine has not its run directory: the plan
     says blocked, naming the directory, and `run` skips the cell instead of failing on it."""
@@ -562,7 +622,7 @@ def test_report_renders_measured_and_missing(table6_run, tmp_path):
     s, _ = table6_run
     sums = report.load_summaries(s.metrics)
     text = report.render(sums, report.behaviour_scores(sums, None))
-    assert "(3 of 150 cells measured" in text  # the ablation cell above is not in the plan
+    assert "(3 of 190 cells measured" in text  # the ablation cell above is not in the plan
     iql = sums["locomotion"]["hopper-medium__edp_iql"]
     rat, oms = report.ms(iql["rat"]), report.ms(iql["oms"])
     behaviour = f"{iql['dataset_info']['normalized_score']:.1f}"
@@ -633,19 +693,19 @@ def test_still_to_run_lists_the_pending_cells_as_commands():
     assert "run_cells.sh all SECONDS 100000 SELECTION" in lines[0]
     rows = [x for x in lines if x.startswith("| hopper | EDP-TD3")]
     # hopper-medium's 8 ablation cells and the other two datasets' training + ablation cells,
-    # with diffusion BC's 3 (one program: report.SHARED_PROGRAM)
+    # with diffusion BC's 3 (one program: report.SHARED_PROGRAM); 24 ablation and 16 sampler cells
     want = "`hopper-medium hopper-medium-replay hopper-medium-expert edp_td3 diffusion_bc`"
-    assert rows == [f"| hopper | EDP-TD3 + diffusion BC | 5 | 24 | {want} |"]
+    assert rows == [f"| hopper | EDP-TD3 + diffusion BC | 5 | 40 | {want} |"]
     assert not any(x.startswith("| hopper | diffusion BC") for x in lines)
     sums["locomotion"] |= {
         f"hopper-{d}__edp_td3": summ() for d in ("medium-replay", "medium-expert")
     }
     later = report.pending_section(sums)  # EDP-TD3 trained: its ablations, with diffusion BC
     rows = [x for x in later if x.startswith("| hopper | EDP-TD3") or "| hopper | diff" in x]
-    assert rows == [f"| hopper | EDP-TD3 + diffusion BC | 3 | 24 | {want} |"]
+    assert rows == [f"| hopper | EDP-TD3 + diffusion BC | 3 | 40 | {want} |"]
     sums["locomotion"] |= {f"hopper-{d}__diffusion_bc": summ() for d in ("medium", "medium-replay")}
     rows = [x for x in report.pending_section(sums) if x.startswith("| hopper | EDP-TD3")]
-    assert rows == [f"| hopper | EDP-TD3 + diffusion BC | 1 | 24 | {want} |"]
+    assert rows == [f"| hopper | EDP-TD3 + diffusion BC | 1 | 40 | {want} |"]
     td3bc = [x for x in lines if x.startswith("| hopper | TD3+BC |")]  # hopper-medium: none
     assert td3bc == [
         "| hopper | TD3+BC | 2 | 2 | `hopper-medium-replay hopper-medium-expert td3bc` |"
@@ -668,7 +728,7 @@ def test_report_of_nothing_and_dataset_table(tmp_path):
     sums = report.load_summaries(tmp_path / "no-metrics")
     assert report.behaviour_scores(sums, md) == {"hopper-medium": 34.4}
     text = report.render(sums, report.behaviour_scores(sums, md))
-    assert "(0 of 150 cells measured)" in text
+    assert "(0 of 190 cells measured)" in text
     assert "| hopper-medium | 34.4 | EDP-TD3 | — | — | 81.9 | 98.6 |" in text
     assert "| antmaze-umaze | — | EDP-IQL | — | — | 94.2 | 98.0 |" in text
     assert "| locomotion | 0 | — | — | — | — | — |" in text  # cost

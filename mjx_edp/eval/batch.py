@@ -196,7 +196,8 @@ def evaluate_runs(
     devices: int | None = None,
 ) -> tuple[list[dict], dict]:
     """Per run: {"steps", "scores" (ckpts, seeds, episodes), "success", "xy" ...}; plus timing
-    (`precompiled`: the programs `precompile` had compiled)."""
+    (`precompiled`: the programs `precompile` had compiled; `by_run`: per run, its program's own
+    compile and run seconds and how many runs it held)."""
     results: list[dict] = [{} for _ in runs]
     timing = {
         "compile_s": 0.0,
@@ -205,6 +206,7 @@ def evaluate_runs(
         "programs": 0,
         "precompiled": 0,
         "meshes": [],
+        "by_run": [None] * len(runs),
     }
     for idx, cfg, act, sampling, states, keys, sizes, knobs in _group_programs(runs, seed):
         if jax.config.jax_compilation_cache_dir:
@@ -223,8 +225,10 @@ def evaluate_runs(
         for k in ("compile_s", "run_s", "env_steps", "programs", "precompiled"):
             timing[k] += t[k]
         timing["meshes"] += t["meshes"]
+        own = {"compile_s": t["compile_s"], "run_s": t["run_s"], "runs": len(idx)}
         start = 0
         for i, n in zip(idx, sizes, strict=True):
+            timing["by_run"][i] = own
             r = runs[i]
             shape = (len(r.steps), n // len(r.steps))
             part = {k: np.asarray(v[start : start + n]) for k, v in out.items()}

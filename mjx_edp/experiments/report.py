@@ -27,10 +27,16 @@ from mjx_edp.experiments.tables import (
     INIT_NOISE_SCALES,
     LOCOMOTION_ALGOS,
     LOCOMOTION_DATASETS,
+    POLICY_SAMPLERS,
     POLICY_SCALES,
+    SAMPLER_CANDIDATES,
+    SAMPLER_DATASETS,
+    SAMPLER_LABELS,
+    SAMPLER_NFE,
     TABLES,
     cells_of,
     noise_name,
+    sampler_name,
     tau_name,
 )
 
@@ -441,6 +447,44 @@ def same_sampler_check(sums: Summaries) -> list[str]:
         "`benchmarks/determinism.py`; a chaotic env turns the last bit into another episode.",
         "",
     ]
+
+
+def _candidates_label(n: int) -> str:
+    return f"EAS-{n}" if n > 1 else "1 sample"
+
+
+def samplers_section(sums: Summaries, other: set[tuple[str, str]] = frozenset()) -> list[str]:
+    """RAT of EDP-TD3's last checkpoints under each of `POLICY_SAMPLERS`, with and without EAS,
+    then what each sampler's evaluation cost (its own compiled program's run time)."""
+    cols = [(name, n) for name in POLICY_SAMPLERS for n in SAMPLER_CANDIDATES]
+    head = " | ".join(f"{SAMPLER_LABELS[name]}: {_candidates_label(n)}" for name, n in cols)
+    lines = [f"| dataset | {head} |", "|---|" + "---:|" * len(cols)]
+    means: dict[tuple[str, int], list[float]] = {c: [] for c in cols}
+    for d in SAMPLER_DATASETS:
+        row = []
+        for name, n in cols:
+            s = _get(sums, "samplers", d, sampler_name(name, n))
+            row.append(_mark(ms(s and s["rat"]), (d, "edp_td3") in other))
+            if s is not None:
+                means[name, n].append(s["rat"]["mean"])
+        lines.append(f"| {d} | " + " | ".join(row) + " |")
+    full = len(SAMPLER_DATASETS)
+    avg = [_num(np.mean(means[c])) if len(means[c]) == full else DASH for c in cols]
+    lines.append("| **average** | " + " | ".join(avg) + " |")
+    cost = ["", "| sampler | NFE | candidates | cells | evaluation run time per cell (median) | "
+            "device(s) |", "|---|---:|---:|---:|---:|---|"]  # fmt: skip
+    for name, n in cols:
+        got = [
+            s for d in SAMPLER_DATASETS if (s := _get(sums, "samplers", d, sampler_name(name, n)))
+        ]
+        runs = [s["cost"]["program"]["run_s"] for s in got if "program" in s["cost"]]
+        kinds = sorted({f"{s['cost'].get('device_kind')} x{s['cost'].get('device_count')}"
+                        for s in got})  # fmt: skip
+        cost.append(
+            f"| {SAMPLER_LABELS[name]} | {SAMPLER_NFE} | {n} | {len(got)} | "
+            f"{f'{np.median(runs):.1f} s' if runs else DASH} | {', '.join(kinds) or DASH} |"
+        )
+    return lines + cost
 
 
 def _by_step(steps, scores_per_seed) -> dict[int, float]:
@@ -894,6 +938,19 @@ def render(
         "",
         *ablation_section(sums, other),
         *eas_stage_section(sums),
+        f"## Samplers on the policies (EDP-TD3 checkpoints re-evaluated, {SAMPLER_NFE} network "
+        "evaluations)",
+        "",
+        "RAT over the last 10 checkpoints of each EDP-TD3 run, evaluated with the batched "
+        "checkpoint evaluator with the sampler replaced, with EAS over 50 candidates and with one "
+        "sample (EAS off). The runs themselves trained with the paper's sampler (the critic's "
+        "target action a' is its sample). Why these samplers: on Gaussian mixtures with exact "
+        "scores (`python benchmarks/sampler_fidelity.py`), the paper's time-uniform steps put "
+        "16.1% of the samples between two narrow modes at 15 evaluations, the other three "
+        "0.6-1.3% (`benchmarks/results/sampler_fidelity_cpu.json`).",
+        "",
+        *samplers_section(sums, other),
+        "",
         "## Learning curves",
         "",
     ]

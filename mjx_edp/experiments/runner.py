@@ -881,11 +881,12 @@ def _evaluate_cells(cells: tuple[Cell, ...], s: Settings) -> list[Path]:
     else:
         overrides = [dict(c.sampling) for c in cells]
         (scores, samplings), timing = variants.evaluate_overridden_many(run, overrides, s.episodes)
+    programs = timing.get("by_run") or [None] * len(cells)
     out = []
-    for c, score, sampling in zip(cells, scores, samplings, strict=True):
+    for c, score, sampling, program in zip(cells, scores, samplings, programs, strict=True):
         others = [o.key for o in cells if o is not c]
         summary = sm.eval_summary(
-            c, cfg, source_dir, steps, score, sampling, timing, s.episodes, others
+            c, cfg, source_dir, steps, score, sampling, timing, s.episodes, others, program
         )
         out.append(sm.write_summary(sm.summary_path(s.metrics, c), summary))
     return out

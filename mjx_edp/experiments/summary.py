@@ -320,12 +320,16 @@ def eval_summary(
     timing: dict,
     episodes: int,
     shared_with: list[str] = (),
+    program: dict | None = None,
 ) -> dict[str, Any]:
     """Summary of an evaluation cell: `scores` (checkpoints, seeds, episodes) of the source run's
     last checkpoints; RAT = the mean over those checkpoints (the training run's RAT window).
-    `shared_with`: the cells evaluated in the same call (its cost is split evenly)."""
+    `shared_with`: the cells evaluated in the same call (its cost is split evenly); `program`:
+    the compile and run seconds of the cell's own compiled program in that call
+    (`batch.evaluate_runs`'s `by_run`), what one sampler costs."""
     per_seed = np.asarray(scores, np.float64).mean(-1)  # (checkpoints, seeds)
     share = 1.0 / (1 + len(shared_with))
+    own = {} if program is None else {"program": {k: round(v, 3) for k, v in program.items()}}
     return {
         **_common(cell, cfg.to_dict(), sampling),
         "episodes": int(episodes),
@@ -347,6 +351,7 @@ def eval_summary(
             "compile_share_s": round(timing["compile_s"] * share, 3),
             "programs": timing.get("programs", 1),
             "shared_with": sorted(shared_with),
+            **own,
             **_device_cost(runinfo.device(), (timing["compile_s"] + timing["run_s"]) * share),
         },
         "config": cfg.to_dict(),  # the source run's

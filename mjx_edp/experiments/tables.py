@@ -16,6 +16,9 @@ Tables (`TABLES`):
   tau in {0.5, 1, 1.5, 2} and initial-noise scale in {0, 0.25, 0.5, 1}. C.4 presents both as
   alternatives to EAS ("still falls behind EAS"), so they are evaluated without EAS
   (`num_candidates` = 1); the other sampler settings stay the run's (DPM-Solver, 15 NFE).
+- `samplers`: EDP-TD3's checkpoints on five gym datasets (the three medium-expert mixtures, one
+  medium, one medium-replay) evaluated with each of `POLICY_SAMPLERS` at the paper's cost of 15
+  network evaluations, with EAS over 50 candidates and with one sample.
 """
 
 from __future__ import annotations
@@ -38,6 +41,32 @@ POLICY_SCALES = (0.5, 1.0, 1.5, 2.0)  # C.4 policy scaling tau
 INIT_NOISE_SCALES = (0.0, 0.25, 0.5, 1.0)  # C.4 initial-noise scale
 ABLATION_CANDIDATES = 1  # no EAS: the C.4 methods are alternatives to it
 EAS_ALGO = "td3bc_eas"
+
+# Samplers compared on the policies, all at the paper's 15 network evaluations: its DPM-Solver-3
+# over time-uniform steps (the runs' own), the same solver over time-quadratic steps, and
+# DPM-Solver++ (Lu et al., 2022) 2M over logSNR-uniform and 3S over time-quadratic steps, the two
+# closest to exact samples on `benchmarks/sampler_fidelity.py`'s Gaussian mixtures at 15 NFE.
+POLICY_SAMPLERS = {
+    "dpm3_time_uniform": (("method", "dpm_solver"), ("order", 3), ("spacing", "time_uniform")),
+    "dpm3_time_quadratic": (("method", "dpm_solver"), ("order", 3), ("spacing", "time_quadratic")),
+    "pp2m_logsnr": (("method", "dpm_solver_pp_2m"), ("spacing", "logsnr")),
+    "pp3s_time_quadratic": (("method", "dpm_solver_pp_3s"), ("spacing", "time_quadratic")),
+}
+SAMPLER_LABELS = {
+    "dpm3_time_uniform": "DPM-Solver-3, time-uniform (the paper's)",
+    "dpm3_time_quadratic": "DPM-Solver-3, time-quadratic",
+    "pp2m_logsnr": "DPM-Solver++ 2M, logSNR",
+    "pp3s_time_quadratic": "DPM-Solver++ 3S, time-quadratic",
+}
+SAMPLER_NFE = 15
+SAMPLER_CANDIDATES = (50, 1)  # EAS over 50 candidates; one sample
+SAMPLER_DATASETS = (
+    "hopper-medium-expert",
+    "walker2d-medium-expert",
+    "halfcheetah-medium-expert",
+    "hopper-medium",
+    "walker2d-medium-replay",
+)
 
 # Readable names, for the report.
 ALGO_LABELS = {
@@ -105,6 +134,25 @@ def _table6() -> tuple[Cell, ...]:
     return tuple(cells)
 
 
+def sampler_name(sampler: str, candidates: int) -> str:
+    return f"edp_td3_{sampler}_" + (f"eas{candidates}" if candidates > 1 else "one")
+
+
+def _samplers() -> tuple[Cell, ...]:
+    return tuple(
+        Cell(
+            "samplers",
+            d,
+            sampler_name(name, n),
+            "edp_td3",
+            (*settings, ("nfe", SAMPLER_NFE), ("num_candidates", n)),
+        )
+        for d in SAMPLER_DATASETS
+        for name, settings in POLICY_SAMPLERS.items()
+        for n in SAMPLER_CANDIDATES
+    )
+
+
 def _ablations() -> tuple[Cell, ...]:
     cells = []
     off = ("num_candidates", ABLATION_CANDIDATES)
@@ -125,6 +173,7 @@ TABLES: dict[str, tuple[Cell, ...]] = {
     "antmaze": _train("antmaze", ANTMAZE_DATASETS, ANTMAZE_ALGOS),
     "table6": _table6(),
     "ablations": _ablations(),
+    "samplers": _samplers(),
 }
 ALL = "all"  # every table (`_everything`)
 
