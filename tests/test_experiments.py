@@ -151,7 +151,11 @@ def test_bad_names_fail_with_the_choices(capsys, tmp_path):
     err = capsys.readouterr().err
     assert "algo.eta" in err and "algo.alpha" in err and err.count("\n") == 1
     assert main(["run", "locomotion", *only, "--set", "algo.alpha=3"]) == 0
+    edp = ["--only", "hopper-medium", "edp_td3", "--dry-run", "--metrics", str(tmp_path)]
+    assert main(["run", "locomotion", *edp, "--set", "algo.sampling.spacing=logsnr"]) == 0
     capsys.readouterr()
+    assert main(["run", "locomotion", *edp, "--set", "algo.sampling.spacing=log"]) == 2
+    assert "algo.sampling.spacing='log' is not valid" in capsys.readouterr().err
     cells = tables.select("locomotion", ["hopper-medium", "walker2d-medium", "td3bc"])
     assert [c.key for c in cells] == ["hopper-medium__td3bc", "walker2d-medium__td3bc"]
 

@@ -278,6 +278,40 @@ def test_algo_keys_are_the_agents_config_fields():
     assert RunConfig.from_stored(stored).resolve().identity() == cfg.identity()
 
 
+def test_algo_sampling_sets_the_critics_target_sampler():
+    """`algo.sampling.FIELD` sets a field of EDP's sampler for the critic's target action a'
+    (its other fields stay the preset's: Diffusion-QL's DDPM), from Hydra as from a stored tree;
+    a bad one is named with the valid choices."""
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from mjx_edp.conf import register_base
+    from mjx_edp.run.setup import RunSpec
+
+    register_base()
+    keys = ["algo=edp_td3", "algo.sampling.method=dpm_solver_pp_3s",
+            "algo.sampling.spacing=time_quadratic"]  # fmt: skip
+    with initialize_config_module("mjx_edp.conf", version_base=None):
+        tree = OmegaConf.to_container(compose("config", keys))
+        plain = OmegaConf.to_container(compose("config", ["algo=edp_td3"]))
+    cfg = RunConfig.from_dict(tree).resolve()
+    got = RunSpec(cfg).agent.config.sampling
+    assert (got.method, got.spacing, got.nfe) == ("dpm_solver_pp_3s", "time_quadratic", 15)
+    assert RunSpec(cfg).sampling.method == "dpm_solver"  # the evaluation's sampler is its own
+    assert RunConfig.from_dict(cfg.to_dict()).identity() == cfg.identity()
+    assert "sampling" not in RunConfig.from_dict(plain).resolve().algo.params
+    ql = RunConfig.from_dict({"algo": {"name": "diffusion_ql", "sampling": {"nfe": 5}}}).resolve()
+    assert RunSpec(ql).agent.config.sampling.method == "ddpm"
+    for bad, match in (
+        ({"method": "auto"}, r"algo.sampling.method='auto' is not valid; choose from \['dpm_"),
+        ({"bogus": 1}, r"unknown key\(s\) \['algo.sampling.bogus'\]; valid: \['algo.sampling"),
+        ("ddpm", "set its fields, algo.sampling.FIELD=VALUE"),
+        ({"t_end": 2.0}, r"algo.sampling.t_end=2.0: must be in \(0, 1\)"),
+    ):
+        with pytest.raises(ConfigError, match=match):
+            RunConfig.from_dict({"algo": {"name": "edp_td3", "sampling": bad}}).resolve()
+
+
 def test_dataset_not_fitting_env(tmp_path):
     walker = write_tiny_dataset(tmp_path / "w.hdf5", env_name="walker2d", episodes=2, horizon=5)
     with pytest.raises(DatasetError, match="width 17/6.*'hopper' has 11/3"):

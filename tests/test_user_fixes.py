@@ -140,6 +140,9 @@ def test_algo_keys_the_agent_has_not_are_named_before_hydra():
     msg = algo_key_error(["env=walker2d", "algo=td3bc", "+algo.eta=1"])
     assert msg.startswith("algo.eta: no field of algo=td3bc's config") and "algo.alpha" in msg
     assert algo_key_error(["-m", "algo=td3bc,edp_td3", "algo.eta=1"]) is None  # a sweep: Hydra's
+    assert algo_key_error(["algo=edp_td3", "algo.sampling.method=dpm_solver_pp_2m"]) is None
+    msg = algo_key_error(["algo=edp_td3", "algo.sampling.steps=3"])
+    assert msg.startswith("algo.sampling.steps: no field") and "algo.sampling.nfe" in msg
 
 
 # ------------------------------------------------------------------ data info --jsonl

@@ -5,7 +5,8 @@ env or agent (one a user's module registers before `register_base` runs too), an
 only selects.
 
 An `algo=NAME` node lists every field of the agent's config class as "???" (not set: the
-preset's value), so that `algo.eta=0.5` sets a field without Hydra's `+`; `RunConfig.from_dict`
+preset's value), so that `algo.eta=0.5` sets a field without Hydra's `+`, and the fields of a
+config field (`algo.sampling.method=...`: the critic's target sampler) the same way; `RunConfig.from_dict`
 drops the fields left unset and checks the others against the agent's config class. `algo=auto`
 (the paper's agent for the env's family) lists the fields of every family's default agent."""
 
@@ -21,8 +22,16 @@ def algo_node(name: str) -> dict:
     from mjx_edp.agents.registry import DEFAULT_AGENT, agent_spec
 
     agents = sorted(set(DEFAULT_AGENT.values())) if name == "auto" else [name]
-    fields = {f.name for a in agents for f in dataclasses.fields(agent_spec(a).config_class)}
-    return {"name": name, **{f: UNSET for f in sorted(fields)}}
+    fields = {f.name: f for a in agents for f in dataclasses.fields(agent_spec(a).config_class)}
+    return {"name": name, **{k: _unset(fields[k]) for k in sorted(fields)}}
+
+
+def _unset(field: dataclasses.Field):
+    """UNSET, or for a config of its own (EDPConfig.sampling) a node of its fields, each UNSET
+    (`algo.sampling.method=dpm_solver_pp_3s`)."""
+    if dataclasses.is_dataclass(field.default):
+        return {f.name: UNSET for f in dataclasses.fields(field.default)}
+    return UNSET
 
 
 def register_base() -> None:

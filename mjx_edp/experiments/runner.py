@@ -180,11 +180,14 @@ def train_config(cell: Cell, s: Settings) -> RunConfig:
 def _set(tree: dict, dotted: str, value: Any) -> None:
     *path, last = dotted.split(".")
     node = tree
-    for k in path:
+    for i, k in enumerate(path):
+        if i > 0 and path[0] == "algo":  # algo.sampling.*: the agent's, checked on resolve
+            node = node.setdefault(k, {})
+            continue
         if not isinstance(node.get(k), dict):
             raise ExperimentError(f"--set {dotted}: {k!r} is not a group of RunConfig")
         node = node[k]
-    if last not in node and path != ["algo"]:  # algo.*: the agent's fields, checked on resolve
+    if last not in node and path[:1] != ["algo"]:  # algo.*: the agent's fields, checked then
         raise ExperimentError(f"--set {dotted}: unknown key; valid here: {sorted(node)}")
     node[last] = value
 

@@ -231,16 +231,13 @@ class RunConfig:
         _choice("env.name", self.env.name, env_names())
         _choice("algo.name", self.algo.name, ("auto",) + agent_names())
         _choice("eval.backend", self.eval.backend, ("auto", "mjx", "c"))
-        _choice("sampling.method", self.sampling.method, ("auto",) + SAMPLING_METHODS)
-        _choice("sampling.spacing", self.sampling.spacing, SAMPLING_SPACINGS)
+        validate_sampling("sampling.", self.sampling, auto=True)
         for key, value in (
             ("train.steps", self.train.steps),
             ("train.chunk", self.train.chunk),
             ("eval.every", self.eval.every),
             ("eval.episodes", self.eval.episodes),
             ("num_seeds", self.num_seeds),
-            ("sampling.nfe", self.sampling.nfe),
-            ("sampling.num_candidates", self.sampling.num_candidates),
         ):
             _positive(key, value)
         self.validate_algo()
@@ -252,16 +249,7 @@ class RunConfig:
         ):
             if value is not None:
                 _positive(key, value)
-        _choice("sampling.order", self.sampling.order, (1, 2, 3))
         self.validate_parallel()
-        if not 0.0 <= self.sampling.init_noise_scale <= 1.0:
-            raise ConfigError(
-                f"sampling.init_noise_scale={self.sampling.init_noise_scale}: must be in [0, 1]"
-            )
-        if self.sampling.policy_scale <= 0:
-            raise ConfigError(f"sampling.policy_scale={self.sampling.policy_scale}: must be > 0")
-        if not 0.0 < self.sampling.t_end < 1.0:
-            raise ConfigError(f"sampling.t_end={self.sampling.t_end}: must be in (0, 1)")
         if self.eval.backend == "c" and jax.default_backend() != "cpu":
             raise ConfigError("eval.backend=c runs MuJoCo C on the host: use it on CPU only")
 
@@ -276,8 +264,18 @@ class RunConfig:
                 f"unknown key(s) {['algo.' + k for k in unknown]} for {name} "
                 f"({cls.__name__}); valid: {['algo.' + k for k in ('name', *fields)]}"
             )
+        preset = None
         for key, value in self.algo.params.items():
-            check_type(f"algo.{key}", value, fields[key].type)
+            default = fields[key].default
+            if not dataclasses.is_dataclass(default):
+                check_type(f"algo.{key}", value, fields[key].type)
+                continue
+            # a config of its own (EDPConfig.sampling, the critic's target sampler): its fields
+            if preset is None:
+                preset = agent_spec(name).config(self.family)
+            nested = _build(getattr(preset, key), _nested(f"algo.{key}", value), f"algo.{key}.")
+            if isinstance(nested, SamplingConfig):
+                validate_sampling(f"algo.{key}.", nested, auto=False)
         hidden = self.algo.params.get("hidden")
         if hidden is not None and (len(hidden) == 0 or any(int(h) <= 0 for h in hidden)):
             raise ConfigError(f"algo.hidden={list(hidden)}: positive layer widths")
@@ -405,6 +403,11 @@ def _build_algo(default: AlgoSection, tree: dict[str, Any]) -> AlgoSection:
     check_type("algo.name", name, "str")
     params = dict(default.params)
     for key, value in tree.items():
+        if isinstance(value, Mapping):  # a nested config's fields (algo.sampling.method=...)
+            value = {k: v for k, v in value.items() if v != "???"}
+            if not value:
+                continue
+            value = {**params.get(key, {}), **value}
         if value == "???":
             continue
         params[key] = tuple(value) if isinstance(value, list) else value
@@ -412,6 +415,31 @@ def _build_algo(default: AlgoSection, tree: dict[str, Any]) -> AlgoSection:
 
 
 _TYPES = {"int": int, "float": (int, float), "str": str, "bool": bool}
+
+
+def _nested(key: str, value: Any) -> dict:
+    """An agent config's own config field set from a CLI: a mapping of its fields."""
+    if dataclasses.is_dataclass(value):
+        return dataclasses.asdict(value)
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{key}={value!r}: set its fields, {key}.FIELD=VALUE")
+    return dict(value)
+
+
+def validate_sampling(prefix: str, s: SamplingConfig, auto: bool) -> None:
+    """A sampler's values (`sampling.` for the evaluation, `algo.sampling.` for the critic's
+    target action, which has no `auto`: the agent's own is the preset)."""
+    _choice(f"{prefix}method", s.method, (("auto",) if auto else ()) + SAMPLING_METHODS)
+    _choice(f"{prefix}spacing", s.spacing, SAMPLING_SPACINGS)
+    _choice(f"{prefix}order", s.order, (1, 2, 3))
+    _positive(f"{prefix}nfe", s.nfe)
+    _positive(f"{prefix}num_candidates", s.num_candidates)
+    if not 0.0 <= s.init_noise_scale <= 1.0:
+        raise ConfigError(f"{prefix}init_noise_scale={s.init_noise_scale}: must be in [0, 1]")
+    if s.policy_scale <= 0:
+        raise ConfigError(f"{prefix}policy_scale={s.policy_scale}: must be > 0")
+    if not 0.0 < s.t_end < 1.0:
+        raise ConfigError(f"{prefix}t_end={s.t_end}: must be in (0, 1)")
 
 
 def check_type(key: str, value: Any, annotation: str) -> None:

@@ -10,6 +10,7 @@ import functools
 import hashlib
 import json
 import logging
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +55,11 @@ def build_agent(cfg: RunConfig) -> Agent:
     params = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.algo.params.items()}
     if "hidden" in params:
         params["hidden"] = tuple(int(h) for h in params["hidden"])
+    nested = [k for k, v in params.items() if isinstance(v, Mapping)]
+    if nested:  # a config of its own (algo.sampling.*): its fields over the preset's
+        preset = agent_spec(cfg.agent_name).config(cfg.family)
+        for k in nested:
+            params[k] = dataclasses.replace(getattr(preset, k), **params[k])
     try:
         return make_agent(cfg.agent_name, family=cfg.family, **params)
     except ValueError as e:  # a value the preset refuses (reward_normalization=zscore)

@@ -55,11 +55,12 @@ def algo_key_error(argv: list[str]) -> str | None:
     if name not in ("auto", *agent_names()):  # a sweep or an unknown name: Hydra's to say
         return None
     node = algo_node(name)
-    unknown = [k for k in keys if k.startswith("algo.") and k[5:] not in node]
+    valid = [f"algo.{k}" for k, v in node.items() if not isinstance(v, dict)]
+    valid += [f"algo.{k}.{f}" for k, v in node.items() if isinstance(v, dict) for f in v]
+    unknown = [k for k in keys if k.startswith("algo.") and k not in valid]
     if not unknown:
         return None
-    valid = ", ".join(f"algo.{f}" for f in node)
-    return f"{', '.join(unknown)}: no field of algo={name}'s config; valid: {valid}"
+    return f"{', '.join(unknown)}: no field of algo={name}'s config; valid: {', '.join(valid)}"
 
 
 def main() -> None:
