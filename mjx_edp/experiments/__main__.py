@@ -12,8 +12,8 @@
               [--out docs/RESULTS.md] [--figures docs/results]
               [--trajectories RUN_DIR ...] [--trajectory-episodes 10]
 
-TABLE: locomotion | antmaze | table6 | ablations | samplers | all (`mjx_edp.experiments.tables`). `run`
-trains / evaluates every cell not yet summarised, one after another, resuming an interrupted
+TABLE: locomotion | antmaze | table6 | ablations | samplers | all (`mjx_edp.experiments.tables`).
+`run` trains / evaluates every cell not yet summarised, one after another, resuming an interrupted
 run; `--dry-run` only prints what it would do. `--set` overrides any RunConfig key for every
 cell (`--set train.chunk=500 --set algo.hidden=[64,64]`; values read as the training CLI reads
 them), recorded in the summaries.

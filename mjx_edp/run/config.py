@@ -255,6 +255,12 @@ class RunConfig:
 
     def validate_algo(self) -> None:
         """`algo.*`: fields of the agent's config class, of its types."""
+        self.agent_params()
+
+    def agent_params(self) -> dict[str, Any]:
+        """`algo.*` as the fields of the agent's config class, checked against their types: lists
+        as tuples, and a config field of its own (EDPConfig.sampling, the critic's target
+        sampler) built over the preset's value from the fields given."""
         name = self.agent_name
         cls = agent_spec(name).config_class
         fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -264,23 +270,27 @@ class RunConfig:
                 f"unknown key(s) {['algo.' + k for k in unknown]} for {name} "
                 f"({cls.__name__}); valid: {['algo.' + k for k in ('name', *fields)]}"
             )
-        preset = None
+        out, preset = {}, None
         for key, value in self.algo.params.items():
-            default = fields[key].default
-            if not dataclasses.is_dataclass(default):
+            if dataclasses.is_dataclass(fields[key].default):
+                if preset is None:
+                    preset = agent_spec(name).config(self.family)
+                prefix = f"algo.{key}."
+                value = _build(getattr(preset, key), _nested(f"algo.{key}", value), prefix)
+                if isinstance(value, SamplingConfig):
+                    validate_sampling(prefix, value, auto=False)
+            else:
                 check_type(f"algo.{key}", value, fields[key].type)
-                continue
-            # a config of its own (EDPConfig.sampling, the critic's target sampler): its fields
-            if preset is None:
-                preset = agent_spec(name).config(self.family)
-            nested = _build(getattr(preset, key), _nested(f"algo.{key}", value), f"algo.{key}.")
-            if isinstance(nested, SamplingConfig):
-                validate_sampling(f"algo.{key}.", nested, auto=False)
-        hidden = self.algo.params.get("hidden")
-        if hidden is not None and (len(hidden) == 0 or any(int(h) <= 0 for h in hidden)):
-            raise ConfigError(f"algo.hidden={list(hidden)}: positive layer widths")
-        if self.algo.params.get("batch_size") is not None:
-            _positive("algo.batch_size", self.algo.params["batch_size"])
+                value = tuple(value) if isinstance(value, list) else value
+            out[key] = value
+        hidden = out.get("hidden")
+        if hidden is not None:
+            if len(hidden) == 0 or any(int(h) <= 0 for h in hidden):
+                raise ConfigError(f"algo.hidden={list(hidden)}: positive layer widths")
+            out["hidden"] = tuple(int(h) for h in hidden)
+        if out.get("batch_size") is not None:
+            _positive("algo.batch_size", out["batch_size"])
+        return out
 
     def validate_parallel(self) -> None:
         """The `parallel` keys alone; touches no device (it runs before jax.distributed)."""

@@ -10,7 +10,6 @@ import functools
 import hashlib
 import json
 import logging
-from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -51,15 +50,7 @@ class RunSpec:
 
 def build_agent(cfg: RunConfig) -> Agent:
     """The agent of `algo.name` (`auto`: the family's), its preset with the `algo.*` fields set."""
-    cfg.validate_algo()  # unknown or mistyped fields, named
-    params = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.algo.params.items()}
-    if "hidden" in params:
-        params["hidden"] = tuple(int(h) for h in params["hidden"])
-    nested = [k for k, v in params.items() if isinstance(v, Mapping)]
-    if nested:  # a config of its own (algo.sampling.*): its fields over the preset's
-        preset = agent_spec(cfg.agent_name).config(cfg.family)
-        for k in nested:
-            params[k] = dataclasses.replace(getattr(preset, k), **params[k])
+    params = cfg.agent_params()  # unknown or mistyped fields, named
     try:
         return make_agent(cfg.agent_name, family=cfg.family, **params)
     except ValueError as e:  # a value the preset refuses (reward_normalization=zscore)
