@@ -53,6 +53,13 @@ class CountingEnv:
         return s.replace(data=_Data(xy), obs=obs, reward=1.0 + a.sum(), done=done, truncation=trunc)
 
 
+def test_eval_cli_help_prints_its_keys(capsys):
+    assert eval_cli.main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("`python -m mjx_edp.eval run=DIR")
+    assert "sampling.FIELD=VALUE" in out and "eval.backend" in out
+
+
 def test_evaluator_masks_finished_episodes_and_guards_nan():
     env = CountingEnv()
     seen = []

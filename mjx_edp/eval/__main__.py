@@ -185,6 +185,9 @@ def plot_curves(path: Path, runs, results) -> None:
 def main(argv: list[str]) -> int:
     from mjx_edp.data.errors import DatasetError
 
+    if any(a in ("-h", "--help") for a in argv):
+        print(__doc__.strip())
+        return 0
     try:
         return _main(parse(argv))
     except (ConfigError, CheckpointError, DatasetError) as e:
