@@ -231,5 +231,11 @@ def test_report_shows_the_long_runs(long_run, tmp_path):
         )
         assert row in section
     assert "![learning curves, locomotion, long runs](curves.png)" in section
+    # what is left of the long tables, with the command at these runs' protocol
+    assert "--steps 120 --episodes 2 --final-episodes 5 --one-sample" in section
+    todo = "| locomotion | diffusion BC | 3 | `walker2d-medium halfcheetah-medium "
+    assert todo + "halfcheetah-medium-expert diffusion_bc` |" in section
+    assert "| locomotion | EDP-TD3 | 8 | `hopper-medium-replay " in section
+    assert "| antmaze | EDP-IQL | 6 |" in section
     assert png.is_file() and png.stat().st_size > 10_000
     assert "no long run yet" in report.render({}, {})

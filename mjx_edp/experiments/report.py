@@ -749,10 +749,29 @@ def table4_section() -> list[str]:
 # The long runs' summaries (the table of runs at the paper's length, or the longest that was
 # run): the same layout as results/metrics, `--long-metrics`.
 LONG_METRICS = "results/metrics_long"
-LONG_ALGOS = {
-    "locomotion": ("edp_td3", "td3bc", "diffusion_bc"),
-    "antmaze": ("edp_iql", "edp_crr", "edp_td3"),
+# The long tables' cells: the paper's first claim needs EDP-TD3 and TD3+BC on every locomotion
+# dataset, diffusion BC (EDP-TD3 without its Q term) on one medium dataset per env and on
+# halfcheetah-medium-expert, where every diffusion row is furthest behind at 100k; its second
+# EDP-IQL on every maze, with EDP-CRR and EDP-TD3 beside it on antmaze-umaze.
+LONG_CELLS = {
+    "locomotion": {
+        "edp_td3": LOCOMOTION_DATASETS,
+        "td3bc": LOCOMOTION_DATASETS,
+        "diffusion_bc": (
+            "hopper-medium",
+            "walker2d-medium",
+            "halfcheetah-medium",
+            "halfcheetah-medium-expert",
+        ),
+    },
+    "antmaze": {
+        "edp_iql": ANTMAZE_DATASETS,
+        "edp_crr": ("antmaze-umaze",),
+        "edp_td3": ("antmaze-umaze",),
+    },
 }
+LONG_ALGOS = {table: tuple(cells) for table, cells in LONG_CELLS.items()}
+LONG_STEPS = 1_000_000  # the length run so far when a table has no long summary yet
 
 
 def _one(s: dict | None, key: str) -> str:
@@ -855,7 +874,35 @@ def long_section(
     for family in ("locomotion", "antmaze"):
         if family in figures:
             lines += ["", f"![learning curves, {family}, long runs]({figures[family]})"]
-    return lines
+    return lines + ["", *long_todo(long)]
+
+
+def long_todo(long: Summaries) -> list[str]:
+    """The cells of `LONG_CELLS` without a long summary, by algorithm, with the command that runs
+    them at the protocol of the summaries there."""
+    got = [s for t in ("locomotion", "antmaze") for s in _own(long, t)]
+    todo = [
+        (table, a, [d for d in datasets if _get(long, table, d, a) is None])
+        for table, cells in LONG_CELLS.items()
+        for a, datasets in cells.items()
+    ]
+    todo = [t for t in todo if t[2]]
+    if not todo:
+        return ["Every cell of the long tables is measured."]
+    steps = max((s["steps"] for s in got), default=LONG_STEPS)
+    episodes = got[0]["episodes"] if got else 10
+    final = got[0].get("final_episodes", episodes) if got else 100
+    return [
+        f"Still to run at this length ({sum(len(d) for *_, d in todo)} cells), each selection by "
+        f"`python -m mjx_edp.experiments run TABLE --steps {steps} --episodes {episodes} "
+        f"--final-episodes {final} --one-sample --deferred-eval --metrics {LONG_METRICS} --only "
+        "SELECTION` on a GPU (`--detach`, then `collect`, where the shell does not outlive the "
+        "run):",
+        "",
+        "| table | algorithm | cells | selection |",
+        "|---|---|---:|---|",
+        *(f"| {t} | {ALGO_LABELS[a]} | {len(d)} | `{' '.join(d)} {a}` |" for t, a, d in todo),
+    ]
 
 
 def render(
