@@ -1,12 +1,15 @@
 """What energy-based action selection picks, on dataset states: a diagnostic for an EDP checkpoint.
 
     python scripts/eas_candidates.py runs/cpu_check_td3 --step 30000 [--states 200] [--seed-index 0]
+        [--sampling FIELD=VALUE ...]
 
 For `--states` observations spread evenly over the run's dataset it draws the run's evaluation
-number of candidates (`sampling.num_candidates`, DPM-Solver as in evaluation), scores them with
+number of candidates (`sampling.num_candidates`, the run's sampler as in evaluation, or with the
+`--sampling` fields changed as `python -m mjx_edp.eval sampling.FIELD=VALUE` does), scores them with
 min(Q1, Q2) as EAS does (Alg. 2), and prints one JSON object: the Q of the dataset action, of
-the candidates and of the best candidate; each one's mean distance to the dataset action; and
-the fraction of action entries at the +-1 bound. A best candidate far from the data with a Q lead
+the candidates and of the best candidate; each one's mean distance to the dataset action; the
+candidates' spread (std over the candidates, mean over states and action entries); and the
+fraction of action entries at the +-1 bound. A best candidate far from the data with a Q lead
 inside the critics' noise is EAS amplifying critic error (docs/findings.md, section 2).
 """
 
@@ -21,7 +24,10 @@ import numpy as np
 
 from mjx_edp.agents import edp
 from mjx_edp.data import registry
+from mjx_edp.eval import __main__ as eval_cli
 from mjx_edp.eval import batch
+from mjx_edp.run.checkpoint import CheckpointError
+from mjx_edp.run.config import ConfigError
 
 
 def main(argv=None) -> int:
@@ -30,8 +36,21 @@ def main(argv=None) -> int:
     p.add_argument("--step", type=int, required=True)
     p.add_argument("--states", type=int, default=200)
     p.add_argument("--seed-index", type=int, default=0)
+    p.add_argument("--sampling", nargs="*", default=[], metavar="FIELD=VALUE")
     args = p.parse_args(argv)
-    run = batch.load_run(args.run, [args.step])
+    try:  # the eval CLI's reading and checks of runs, checkpoints and sampling.* fields
+        given = eval_cli.parse(
+            [
+                f"run={args.run}",
+                f"checkpoints={args.step}",
+                *(f"sampling.{f}" for f in args.sampling),
+            ]
+        )
+        run = batch.load_run(given.runs[0], given.checkpoints)
+        if given.sampling:
+            run = batch.with_sampling(run, dict(given.sampling))
+    except (ConfigError, CheckpointError) as e:
+        raise SystemExit(f"error: {e}") from None
     cfg = run.config
     state = jax.tree.map(lambda x: x[0, args.seed_index], run.states)
     if not isinstance(state, edp.EDPState):
@@ -56,6 +75,7 @@ def main(argv=None) -> int:
     out = {
         "run": args.run,
         "step": args.step,
+        "sampling": dict(given.sampling),
         "states": args.states,
         "candidates": n,
         "q_data_action": float(critic(state.critic, obs, act).min(0).mean()),
@@ -64,6 +84,7 @@ def main(argv=None) -> int:
         "q_spread_std": float(q.std(0).mean()),
         "distance_to_data_candidates": dist(cands),
         "distance_to_data_best": dist(best),
+        "candidate_spread": float(cands.std(0).mean()),
         "at_bound_data": at_bound(act),
         "at_bound_candidates": at_bound(cands),
         "at_bound_best": at_bound(best),

@@ -233,6 +233,8 @@ def test_batched_checkpoint_evaluation_reproduces_training_scores(runs, tmp_path
             t = trained[c["step"]]
             assert c["mean"] == pytest.approx(t["eval/normalized_score"], rel=1e-5)
             assert c["std"] == pytest.approx(t["eval/normalized_score_std"], rel=1e-4, abs=1e-6)
+            assert np.mean(c["seed_means"]) == pytest.approx(c["mean"], rel=1e-5)
+            assert np.std(c["seed_means"]) == pytest.approx(c["seed_std"], rel=1e-5, abs=1e-7)
         last = trained[40]
         assert res["oms"] == pytest.approx(last["eval/oms"], rel=1e-5)
         assert res["rat"] == pytest.approx(last["eval/rat"], rel=1e-5)
@@ -337,6 +339,32 @@ def test_sampler_variants_script(runs, tmp_path, capsys):
     assert script.main([str(a), "--checkpoints", "40", "--variants", "best"]) == 2
     assert script.main([str(tmp_path / "nothing"), "--checkpoints", "40"]) == 2
     assert script.main([str(a), "--checkpoints", "forty"]) == 2  # the eval CLI's own check
+
+
+@pytest.mark.slow  # a diagnostic script over the eval CLI's sampler overrides, tested above
+def test_eas_candidates_script_takes_sampling_fields(runs, capsys):
+    """scripts/eas_candidates.py: `--sampling` changes the candidates' sampler as the eval CLI's
+    sampling.* keys do, is recorded, and a bad field is one error line."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "eas_candidates.py"
+    spec = importlib.util.spec_from_file_location("eas_candidates", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    _, a, _ = runs
+    base = [str(a), "--step", "40", "--states", "16"]
+    assert script.main(base) == 0
+    own = json.loads(capsys.readouterr().out)
+    assert own["sampling"] == {} and own["candidates"] == 4
+    assert script.main([*base, "--sampling", "num_candidates=6", "spacing=time_quadratic"]) == 0
+    other = json.loads(capsys.readouterr().out)
+    assert other["candidates"] == 6
+    assert other["sampling"] == {"num_candidates": 6, "spacing": "time_quadratic"}
+    assert other["q_data_action"] == pytest.approx(own["q_data_action"])  # the same critic
+    assert other["candidate_spread"] != own["candidate_spread"]
+    with pytest.raises(SystemExit, match="sampling fields"):
+        script.main([*base, "--sampling", "colour=1"])
 
 
 def test_gymnasium_cross_check(runs, tmp_path):

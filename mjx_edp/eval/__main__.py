@@ -4,8 +4,8 @@ Evaluates the checkpoints of one or more training runs in one compiled program p
 (vmap over stacked parameters, seeds and episodes), then writes, under `out` (default
 `evaluations/<UTC time>`; an existing non-empty directory is refused):
 `table.md` (normalized score mean ± std per checkpoint; OMS and RAT per run, mean ± std over
-seeds), `results.json`, `curves.png`, and for ant-maze `trajectories_<run>.png` (last checkpoint,
-seed 0). Keys:
+seeds), `results.json` (the same, with each seed's mean per checkpoint), `curves.png`, and for
+ant-maze `trajectories_<run>.png` (last checkpoint, seed 0). Keys:
 
   run=DIR | DIR/checkpoints/STEP   (repeatable)       checkpoints=all | last | 20000,40000
   eval.episodes=N (default: each run's eval.episodes) eval.seed=N (default: the training run's

@@ -314,6 +314,7 @@ def summarize_run(res: dict) -> dict:
             "mean": float(scores[i].mean()),
             "std": float(scores[i].std()),
             "seed_std": float(per_seed[i].std()),
+            "seed_means": [float(x) for x in per_seed[i]],  # for comparisons paired by seed
             "episodes": int(scores[i].size),
             "blown_up": int(res["blown_up"][i].sum()),
         }
