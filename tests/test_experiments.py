@@ -484,6 +484,12 @@ def test_evaluation_cell_of_a_run_whose_checkpoints_are_gone_is_blocked(iql_run,
     assert runner.plan((same,), here)[1][1].action == "evaluate"
     out = runner.run((same,), elsewhere, echo=lambda _: None)
     assert out.done == [] and [k for k, _ in out.failed] == [same.key]
+    # brought back with its last checkpoint alone: RAT would be of one checkpoint, so blocked
+    last_only = tmp_path / "last_only"
+    shutil.copytree(Path(s.root) / cell.key, last_only / cell.key)
+    shutil.rmtree(last_only / cell.key / "checkpoints" / "20")
+    st = runner.plan((same,), dataclasses.replace(elsewhere, root=str(last_only)))[1][1]
+    assert st.action == "blocked" and "lacks 1 of the 2 checkpoints RAT averages" in st.detail
 
 
 @pytest.mark.slow  # one ablation cell's re-evaluation stays in the default run

@@ -342,15 +342,25 @@ def _source_checkpoints(cell: Cell, s: Settings) -> Status | None:
 def _missing_source_checkpoints(cell: Cell, cfg: RunConfig) -> str | None:
     """Why `cfg.run_dir` cannot be evaluated for `cell` (its last checkpoint is not the finished
     run's), None if it can: the one check of the plan and of `_evaluate_cells`."""
-    steps = variants.last_checkpoints(Path(cfg.run_dir))
-    if steps and steps[-1] == cfg.train.steps:
-        return None
-    return (
-        f"{cell.source.key} is done but {cfg.run_dir} holds "
-        f"{f'checkpoints to step {steps[-1]}' if steps else 'no checkpoints'}, not its final "
-        f"step {cfg.train.steps}: run it where those checkpoints are, or move its summary away "
-        "to retrain it"
-    )
+    steps = variants.last_checkpoints(Path(cfg.run_dir), window=None)
+    if not steps or steps[-1] != cfg.train.steps:
+        return (
+            f"{cell.source.key} is done but {cfg.run_dir} holds "
+            f"{f'checkpoints to step {steps[-1]}' if steps else 'no checkpoints'}, not its final "
+            f"step {cfg.train.steps}: run it where those checkpoints are, or move its summary "
+            "away to retrain it"
+        )
+    # RAT is over the last evaluations' checkpoints: a run brought back with its last one alone
+    # would give a RAT of one checkpoint under RAT's name
+    window = eval_steps(cfg)[-em.RAT_WINDOW :]
+    missing = [x for x in window if x not in steps]
+    if missing:
+        return (
+            f"{cell.source.key} is done but {cfg.run_dir} lacks {len(missing)} of the "
+            f"{len(window)} checkpoints RAT averages (steps {missing[0]}-{missing[-1]}): run it "
+            "where those checkpoints are, or move its summary away to retrain it"
+        )
+    return None
 
 
 TRAINS = ("new", "resume", "extend")  # statuses of a cell that trains now
@@ -874,7 +884,7 @@ def _evaluate_cells(cells: tuple[Cell, ...], s: Settings) -> list[Path]:
     why = _missing_source_checkpoints(cell, cfg)
     if why is not None:
         raise ck.CheckpointError(why)
-    steps = variants.last_checkpoints(source_dir)
+    steps = eval_steps(cfg)[-em.RAT_WINDOW :]  # there: the check above
     run = batch.load_run(source_dir, steps)
     if cell.algo == EAS_ALGO:
         score, timing = variants.evaluate_with_sampling(

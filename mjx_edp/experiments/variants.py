@@ -28,12 +28,14 @@ from mjx_edp.run.config import RunConfig
 from mjx_edp.run.setup import RunSpec, build_env
 
 
-def last_checkpoints(run_dir, window: int = em.RAT_WINDOW) -> list[int]:
+def last_checkpoints(run_dir, window: int | None = em.RAT_WINDOW) -> list[int]:
+    """The steps of the run's last `window` checkpoints (None: all of them)."""
     if not ck.checkpoint_dir(run_dir).is_dir():
         return []
     mngr = ck.Checkpointer(run_dir, read_only=True)
     try:
-        return mngr.steps()[-window:]
+        steps = mngr.steps()
+        return steps if window is None else steps[-window:]
     finally:
         mngr.close()
 
