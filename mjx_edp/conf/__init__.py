@@ -7,8 +7,9 @@ only selects.
 An `algo=NAME` node lists every field of the agent's config class as "???" (not set: the
 preset's value), so that `algo.eta=0.5` sets a field without Hydra's `+`, and the fields of a
 config field (`algo.sampling.method=...`: the critic's target sampler) the same way;
-`RunConfig.from_dict` drops the fields left unset and checks the others against the agent's config class. `algo=auto`
-(the paper's agent for the env's family) lists the fields of every family's default agent."""
+`RunConfig.from_dict` drops the fields left unset and checks the others against the agent's
+config class. `algo=auto` (the paper's agent for the env's family) lists the fields of every
+family's default agent."""
 
 from __future__ import annotations
 

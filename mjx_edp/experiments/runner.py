@@ -352,7 +352,7 @@ def _missing_source_checkpoints(cell: Cell, cfg: RunConfig) -> str | None:
         )
     # RAT is over the last evaluations' checkpoints: a run brought back with its last one alone
     # would give a RAT of one checkpoint under RAT's name
-    window = eval_steps(cfg)[-em.RAT_WINDOW :]
+    window = rat_steps(cfg)
     missing = [x for x in window if x not in steps]
     if missing:
         return (
@@ -632,6 +632,11 @@ def eval_steps(cfg: RunConfig) -> list[int]:
     return sorted({*range(every, steps + 1, every), steps})
 
 
+def rat_steps(cfg: RunConfig) -> list[int]:
+    """The last RAT_WINDOW evaluation steps: the checkpoints RAT averages."""
+    return eval_steps(cfg)[-em.RAT_WINDOW :]
+
+
 def episode_plan(
     cfg: RunConfig, steps: list[int], final_episodes: int | None = None
 ) -> list[tuple[int, list[int]]]:
@@ -639,7 +644,7 @@ def episode_plan(
     RAT_WINDOW evaluation steps with `final_episodes` (None: `cfg.eval.episodes` for all)."""
     if final_episodes is None or final_episodes == cfg.eval.episodes:
         return [(cfg.eval.episodes, list(steps))] if steps else []
-    final = set(eval_steps(cfg)[-em.RAT_WINDOW :])
+    final = set(rat_steps(cfg))
     head = [x for x in steps if x not in final]
     tail = [x for x in steps if x in final]
     return [(n, xs) for n, xs in ((cfg.eval.episodes, head), (final_episodes, tail)) if xs]
@@ -884,7 +889,7 @@ def _evaluate_cells(cells: tuple[Cell, ...], s: Settings) -> list[Path]:
     why = _missing_source_checkpoints(cell, cfg)
     if why is not None:
         raise ck.CheckpointError(why)
-    steps = eval_steps(cfg)[-em.RAT_WINDOW :]  # there: the check above
+    steps = rat_steps(cfg)  # there: the check above
     run = batch.load_run(source_dir, steps)
     if cell.algo == EAS_ALGO:
         score, timing = variants.evaluate_with_sampling(
