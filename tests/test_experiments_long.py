@@ -5,6 +5,7 @@ collected later with its summaries and last checkpoints."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tarfile
 from pathlib import Path
@@ -211,6 +212,49 @@ def test_detached_run_and_collect(long_run, tmp_path, capsys):
     # a size cap leaves a checkpoint out and says so
     assert detach.collect(s.root, s.metrics, tmp_path / "small", checkpoints=True, max_mb=1e-6) == 0
     assert "over --max-checkpoint-mb" in capsys.readouterr().out
+
+
+def test_evaluation_copies_score_as_the_run_and_refuse_to_resume(long_run, tmp_path, capsys):
+    """`collect --eval-checkpoints`: each cell's RAT-window checkpoints, only what `act` reads
+    kept (EDP's optimiser states and target networks are zeros), score as the originals with
+    the same keys and EAS; training refuses to resume from them."""
+    import jax
+
+    from mjx_edp.eval import batch
+    from mjx_edp.run import checkpoint as ck
+    from mjx_edp.run.config import RunConfig
+    from mjx_edp.train import loop
+
+    root, s, cells, *_ = long_run
+    out = tmp_path / "collected"
+    assert main(["collect", "--root", s.root, "--metrics", s.metrics, "--out", str(out),
+                 "--eval-checkpoints"]) == 0  # fmt: skip
+    assert "10 checkpoints" in capsys.readouterr().out
+    cell = cells[0]  # EDP-TD3
+    with tarfile.open(out / f"locomotion__{cell.key}.eval.tar.gz") as tar:
+        tar.extractall(tmp_path / "unpacked", filter="data")
+    copy_dir = tmp_path / "unpacked" / cell.key
+    copy, orig = (
+        batch.load_run(copy_dir, [110, 120]),
+        batch.load_run(Path(s.root) / cell.key, [110, 120]),
+    )
+    assert copy.steps == [110, 120] and ck.saved_steps(copy_dir) == list(range(30, 130, 10))
+    zeroed = [
+        jax.tree_util.keystr(p)
+        for (p, a), b in zip(jax.tree_util.tree_leaves_with_path(copy.states), jax.tree.leaves(orig.states), strict=True)
+        if not np.array_equal(a, b)
+    ]  # fmt: skip
+    assert any(".critic_opt" in z for z in zeroed) and any(".policy_target" in z for z in zeroed)
+    assert not any(z.startswith((".policy[", ".critic[")) for z in zeroed)
+    (a, b), _ = batch.evaluate_runs([copy, orig], episodes=2, seed=0)
+    np.testing.assert_array_equal(a["returns"], b["returns"])
+    # resuming it is refused, naming why
+    cfg = RunConfig.from_stored(json.loads((copy_dir / ck.CONFIG_FILE).read_text())["config"])
+    more = dataclasses.replace(
+        cfg, train=dataclasses.replace(cfg.train, steps=140), run_dir=str(copy_dir)
+    )
+    with pytest.raises(ck.CheckpointError, match="holds only what evaluation reads"):
+        loop.train(more)
 
 
 def test_report_shows_the_long_runs(long_run, tmp_path):

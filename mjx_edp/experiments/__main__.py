@@ -7,7 +7,8 @@
               [--dry-run] [--no-progress] [--group-datasets | --no-group-datasets]
               [--deferred-eval [--final-episodes N] [--one-sample]] [--detach]
     collect   [--root runs/experiments] [--metrics results/metrics] [--out DIR]
-              [--wait SECONDS] [--lines 15] [--checkpoints [--max-checkpoint-mb MB]]
+              [--wait SECONDS] [--lines 15] [--checkpoints] [--eval-checkpoints]
+              [--max-checkpoint-mb MB]
     report    [--metrics results/metrics] [--long-metrics results/metrics_long]
               [--out docs/RESULTS.md] [--figures docs/results]
               [--trajectories RUN_DIR ...] [--trajectory-episodes 10]
@@ -39,7 +40,9 @@ default where JAX has an accelerator) compiles those evaluation programs while t
 `--detach` starts the run in its own process session and returns at once; `collect` then says
 which detached runs are still going, shows the end of their logs and, with `--out`, packs the
 summaries (`metrics.tar.gz`), the logs and, with `--checkpoints`, each finished cell's last
-checkpoint (`mjx_edp.experiments.detach`). Its exit status is 4 while a run is still going.
+checkpoint; with `--eval-checkpoints`, evaluation copies of the checkpoints RAT averages (only
+what the policy reads to act: evaluation cells can run from them on another machine, training
+cannot resume) (`mjx_edp.experiments.detach`). Its exit status is 4 while a run is still going.
 
 `all` runs every table with each evaluation cell right after its training cell, while that
 run's checkpoints are surely on the machine.
@@ -147,6 +150,11 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--wait", type=float, default=0.0, metavar="SECONDS")
     c.add_argument("--lines", type=int, default=15)
     c.add_argument("--checkpoints", action="store_true", help="also each cell's last checkpoint")
+    c.add_argument(
+        "--eval-checkpoints",
+        action="store_true",
+        help="also evaluation copies of each cell's checkpoints RAT averages (what act reads)",
+    )
     c.add_argument("--max-checkpoint-mb", type=float, default=None, metavar="MB")
     g = sub.add_parser("report", help="write docs/RESULTS.md from the summaries")
     g.add_argument("--metrics", default="results/metrics")
@@ -273,6 +281,7 @@ def cmd_collect(args) -> int:
         wait=args.wait,
         checkpoints=args.checkpoints,
         max_mb=args.max_checkpoint_mb,
+        eval_checkpoints=args.eval_checkpoints,
     )
 
 

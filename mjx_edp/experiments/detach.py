@@ -3,10 +3,14 @@
 A long table run started with `--detach` goes on in its own process session, so it outlives the
 shell (an ssh logout, a job step that must return) and writes its output to a log; `collect`
 later says which runs are still going, shows the end of each log and packs what finished: the
-summaries, the logs and, on request, each finished cell's last checkpoint.
+summaries, the logs and, on request, each finished cell's last checkpoint (`--checkpoints`, the
+full state: training can go on from it) or evaluation copies of the checkpoints RAT averages
+(`--eval-checkpoints`: `run.checkpoint.write_evaluation_copy`, a quarter of the size, enough for the
+evaluation tables, samplers and ablations, on another machine).
 
     python -m mjx_edp.experiments run locomotion --steps 1000000 --deferred-eval --detach
     python -m mjx_edp.experiments collect --out collected/ --checkpoints
+    tar xzf collected/locomotion__hopper-medium__edp_td3.eval.tar.gz -C runs/   # elsewhere
 
 Each detached run is a job under `<root>/jobs/`: `<id>.json` (its command, process id and start
 time), `<id>.log` (its output) and, once it has ended, `<id>.exit` (its exit status: 0 done, 1
@@ -116,11 +120,7 @@ def pack_checkpoints(metrics: str | Path, out: Path, max_mb: float | None) -> li
     from mjx_edp.run import checkpoint as ck
 
     lines = []
-    for f in sorted(Path(metrics).glob("*/*.json")):
-        summary = json.loads(f.read_text())
-        run_dir = Path(summary.get("run_dir") or "")
-        if summary.get("kind") != "train" or not ck.checkpoint_dir(run_dir).is_dir():
-            continue
+    for f, run_dir in _summarised_runs(metrics):
         step = ck.latest_step(run_dir)
         if step is None:
             continue
@@ -142,6 +142,56 @@ def pack_checkpoints(metrics: str | Path, out: Path, max_mb: float | None) -> li
     return lines
 
 
+def _summarised_runs(metrics: str | Path):
+    """(summary file, run dir) of each summarised training cell whose run directory is here."""
+    from mjx_edp.run import checkpoint as ck
+
+    for f in sorted(Path(metrics).glob("*/*.json")):
+        summary = json.loads(f.read_text())
+        run_dir = Path(summary.get("run_dir") or "")
+        if summary.get("kind") == "train" and ck.checkpoint_dir(run_dir).is_dir():
+            yield f, run_dir
+
+
+def pack_eval_checkpoints(metrics: str | Path, out: Path, max_mb: float | None) -> list[str]:
+    """For each summarised training cell whose run directory is here: evaluation copies of the
+    checkpoints RAT averages (`runner.rat_steps`), as `out/<table>__<cell>.eval.tar.gz`, which
+    unpacks to the run directory's name (put it under the runner's --root to run the cell's
+    evaluation cells there); one over `max_mb` is left out and said so. Lines to print."""
+    import tempfile
+
+    from mjx_edp.experiments.runner import rat_steps
+    from mjx_edp.run import checkpoint as ck
+
+    lines = []
+    for f, run_dir in _summarised_runs(metrics):
+        cfg = ck.read_run_config(run_dir)
+        have = ck.saved_steps(run_dir)
+        steps = [s for s in rat_steps(cfg) if s in have]
+        name = f"{f.parent.name}__{f.stem}.eval.tar.gz"
+        if not steps:
+            lines.append(f"{name}: none of the checkpoints RAT averages is in {run_dir}; left out")
+            continue
+        path, tmp = out / name, out / f".{name}"
+        with tempfile.TemporaryDirectory(dir=out) as stage:
+            copy = ck.write_evaluation_copy(run_dir, steps, stage)
+            with tarfile.open(tmp, "w:gz") as tar:
+                tar.add(copy, arcname=copy.name)
+        mb = tmp.stat().st_size / 2**20
+        if max_mb is not None and mb > max_mb:
+            tmp.unlink()
+            lines.append(f"{name}: {mb:.1f} MB, over --max-checkpoint-mb {max_mb:g}; left out")
+            continue
+        tmp.replace(path)
+        gone = len(rat_steps(cfg)) - len(steps)
+        lines.append(
+            f"wrote {path} (steps {steps[0]}-{steps[-1]}, {len(steps)} checkpoints"
+            + (f", {gone} of RAT's not in the run" if gone else "")
+            + f", {mb:.1f} MB)"
+        )
+    return lines
+
+
 def collect(
     root: str | Path,
     metrics: str | Path,
@@ -150,10 +200,12 @@ def collect(
     wait: float = 0.0,
     checkpoints: bool = False,
     max_mb: float | None = None,
+    eval_checkpoints: bool = False,
     echo=print,
 ) -> int:
     """Report every job under `root` (waiting up to `wait` seconds for running ones), and pack
-    the summaries, the logs and (`checkpoints`) the last checkpoints into `out`. Exit status:
+    the summaries, the logs, (`checkpoints`) the last checkpoints and (`eval_checkpoints`)
+    evaluation copies of RAT's checkpoints into `out`. Exit status:
     0 none running, RUNNING while some still run (collect again later)."""
     deadline = time.monotonic() + wait
     found = jobs(root)
@@ -178,6 +230,9 @@ def collect(
                 (out / log.name).write_bytes(log.read_bytes())
         if checkpoints:
             for ln in pack_checkpoints(metrics, out, max_mb):
+                echo(ln)
+        if eval_checkpoints:
+            for ln in pack_eval_checkpoints(metrics, out, max_mb):
                 echo(ln)
     return RUNNING if any(j["state"] == "running" for j in found) else 0
 

@@ -2,7 +2,9 @@
 full `TrainState` (every network's params, optimiser states, step, RNG keys, normalizer stats) and a
 JSON item with the resolved config, the env's shapes and the evaluation history (so OMS and RAT
 continue across a resume). `load_policy(path)` is the one way to get a policy
-back. Orbax writes each step to a temporary directory and renames it when complete, so a run
+back. `write_evaluation_copy` writes checkpoints that hold only what `act` reads (a fraction of the
+size, for moving checkpoints to another machine to evaluate them); training refuses to resume from
+them. Orbax writes each step to a temporary directory and renames it when complete, so a run
 killed mid-save leaves the previous checkpoint intact.
 """
 
@@ -24,6 +26,9 @@ from mjx_edp.run.setup import RunSpec
 from mjx_edp.run.state import TrainState, abstract_state
 
 CONFIG_FILE = "config.json"
+# Meta key of a checkpoint written by `write_evaluation_copy`: its optimiser states and target
+# networks are zeros, so it evaluates as the original but cannot continue training.
+EVALUATION_ONLY = "evaluation_only"
 
 
 class CheckpointError(Exception):
@@ -164,3 +169,64 @@ def load_policy(path: str | os.PathLike, step: int | None = None) -> Policy:
     state, meta = ckpt.restore(step, abstract_state(cfg, spec.agent, obs_dim, act_dim))
     ckpt.close()
     return Policy(cfg, spec.agent, state, step, spec.sampling, obs_dim, act_dim, meta, run_dir)
+
+
+def leaves_read_by_act(spec: RunSpec, agent_state: Any, obs_dim: int) -> list[bool]:
+    """For each leaf of one seed's agent state (`jax.tree.leaves` order): does `act` read it,
+    with the run's sampler or with EAS (TD3+BC's EAS reads its critic, its plain actor does not)?
+    Read off the traced program: a leaf no equation takes is not read."""
+    base = spec.sampling or SamplingConfig()
+    configs = [spec.sampling, dataclasses.replace(base, num_candidates=max(2, base.num_candidates))]
+    obs, key = jax.ShapeDtypeStruct((1, obs_dim), "float32"), jax.random.PRNGKey(0)
+    read = [False] * len(jax.tree.leaves(agent_state))
+    for sampling in configs:
+        jaxpr = jax.make_jaxpr(lambda s, o, c=sampling: spec.agent.act(s, o, key, c))(
+            agent_state, obs
+        ).jaxpr
+        used = {id(v) for eqn in jaxpr.eqns for v in eqn.invars}
+        used |= {id(v) for v in jaxpr.outvars}
+        for i, v in enumerate(jaxpr.invars[: len(read)]):
+            read[i] = read[i] or id(v) in used
+    return read
+
+
+def write_evaluation_copy(run_dir: str | os.PathLike, steps: list[int], dest: str | Path) -> Path:
+    """A copy of the run directory at `dest/<run name>` with its checkpoints at `steps`, in which
+    every agent-state array `act` does not read (optimiser states, target networks) is zeros:
+    `mjx_edp.eval` and the experiment runner's evaluation cells score it as the original, and it
+    compresses to what the policy and critic weigh (an EDP-TD3 checkpoint: 5 of 20 MB). Its meta
+    says `evaluation_only`, and training refuses to resume from it. The run's own files
+    (config, run info, metrics) are copied as they are."""
+    run_dir = Path(run_dir).resolve()
+    cfg = read_run_config(run_dir)
+    out = Path(dest) / run_dir.name
+    if out.exists():
+        raise CheckpointError(f"{out}: exists; the copy is written to a new directory only")
+    src = Checkpointer(run_dir, read_only=True)
+    missing = sorted(set(steps) - set(src.steps()))
+    if missing:
+        src.close()
+        raise CheckpointError(f"{run_dir}: no checkpoint at step(s) {missing}")
+    out.mkdir(parents=True)
+    for p in run_dir.iterdir():
+        if p.is_file():
+            (out / p.name).write_bytes(p.read_bytes())
+    spec = RunSpec(cfg)
+    dst = Checkpointer(out)
+    read = None
+    for step in steps:
+        meta = src.read_meta(step)
+        obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
+        state, meta = src.restore(step, abstract_state(cfg, spec.agent, obs_dim, act_dim))
+        if read is None:
+            one_seed = jax.tree.map(
+                lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), state.agent
+            )
+            read = leaves_read_by_act(spec, one_seed, obs_dim)
+        leaves, tree = jax.tree.flatten(state.agent)
+        kept = [x if r else jax.numpy.zeros_like(x) for x, r in zip(leaves, read, strict=True)]
+        state = state.replace(agent=jax.tree.unflatten(tree, kept))
+        dst.save(step, state, {**meta, EVALUATION_ONLY: True})
+    src.close()
+    dst.close()
+    return out

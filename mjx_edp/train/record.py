@@ -14,7 +14,7 @@ import numpy as np
 
 from mjx_edp.eval import metrics as em
 from mjx_edp.run import rundir, runinfo
-from mjx_edp.run.checkpoint import Checkpointer
+from mjx_edp.run.checkpoint import EVALUATION_ONLY, Checkpointer, CheckpointError
 from mjx_edp.run.config import RunConfig
 from mjx_edp.run.sinks import MetricSink
 from mjx_edp.run.state import TrainState
@@ -75,6 +75,13 @@ class RunRecord:
 
     def restore(self, step: int, target: TrainState) -> TrainState:
         state, meta = self.ckpt.restore(step, target)
+        if meta.get(EVALUATION_ONLY):
+            raise CheckpointError(
+                f"{self.run_dir}: checkpoint {step} holds only what evaluation reads (its "
+                "optimiser states and target networks are zeros: an evaluation copy); training "
+                "cannot resume from it. Resume from the run directory it was copied from, or "
+                "train into a new run directory"
+            )
         self.history, self.history_steps = meta["eval_history"], meta["eval_steps"]
         self.flipped = meta.get("eval_flipped", [])
         return state
