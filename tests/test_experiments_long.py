@@ -283,3 +283,13 @@ def test_report_shows_the_long_runs(long_run, tmp_path):
     assert "| antmaze | EDP-IQL | 6 |" in section
     assert png.is_file() and png.stat().st_size > 10_000
     assert "no long run yet" in report.render({}, {})
+    assert "Samplers on the long runs" not in section
+    # a long samplers cell gets the samplers table inside the long section
+    name = tables.sampler_name("pp2m_logsnr", 50)
+    cost = {"program": {"run_s": 9.0}, "device_kind": "NVIDIA H200", "device_count": 1}
+    rat = {"mean": 61.5, "std": 2.0, "per_seed": []}
+    long["samplers"] = {f"halfcheetah-medium-expert__{name}": {"rat": rat, "cost": cost}}
+    text = report.render({}, {}, long=long)
+    section = text[text.index("### Samplers on the long runs") : text.index("## Protocol")]
+    row = next(x for x in section.splitlines() if x.startswith("| halfcheetah-medium-expert |"))
+    assert row.split(" | ")[5] == "61.5 ± 2.0"

@@ -874,6 +874,16 @@ def long_section(
     for family in ("locomotion", "antmaze"):
         if family in figures:
             lines += ["", f"![learning curves, {family}, long runs]({figures[family]})"]
+    if _own(long, "samplers"):
+        lines += [
+            "",
+            "### Samplers on the long runs' policies",
+            "",
+            "The samplers table below (same protocol) on the long EDP-TD3 runs' last 10 "
+            "checkpoints, each evaluated with its run's episode count for RAT's window:",
+            "",
+            *samplers_section(long),
+        ]
     return lines + ["", *long_todo(long)]
 
 
