@@ -113,6 +113,17 @@ def pack_metrics(metrics: str | Path, out: Path) -> Path | None:
     return path
 
 
+def _keep_under(tmp: Path, path: Path, max_mb: float | None) -> float | None:
+    """Rename the written archive `tmp` to `path` and return its size in MB, or delete it and
+    return None when it is over `max_mb`."""
+    mb = tmp.stat().st_size / 2**20
+    if max_mb is not None and mb > max_mb:
+        tmp.unlink()
+        return None
+    tmp.replace(path)
+    return mb
+
+
 def pack_checkpoints(metrics: str | Path, out: Path, max_mb: float | None) -> list[str]:
     """For each summarised training cell whose run directory is here: its last checkpoint with
     the run's config, as `out/<table>__<cell>.ckpt.tar.gz` (loadable by `mjx_edp.eval` once
@@ -132,13 +143,12 @@ def pack_checkpoints(metrics: str | Path, out: Path, max_mb: float | None) -> li
                     tar.add(p, arcname=f"{run_dir.name}/{p.name}")
             step_dir = ck.checkpoint_dir(run_dir) / str(step)
             tar.add(step_dir, arcname=f"{run_dir.name}/{step_dir.relative_to(run_dir)}")
-        mb = tmp.stat().st_size / 2**20
-        if max_mb is not None and mb > max_mb:
-            tmp.unlink()
-            lines.append(f"{name}: {mb:.1f} MB, over --max-checkpoint-mb {max_mb:g}; left out")
-            continue
-        tmp.replace(path)
-        lines.append(f"wrote {path} (step {step}, {mb:.1f} MB)")
+        mb = _keep_under(tmp, path, max_mb)
+        lines.append(
+            f"wrote {path} (step {step}, {mb:.1f} MB)"
+            if mb is not None
+            else f"{name}: over --max-checkpoint-mb {max_mb:g}; left out"
+        )
     return lines
 
 
@@ -177,12 +187,10 @@ def pack_eval_checkpoints(metrics: str | Path, out: Path, max_mb: float | None) 
             copy = ck.write_evaluation_copy(run_dir, steps, stage)
             with tarfile.open(tmp, "w:gz") as tar:
                 tar.add(copy, arcname=copy.name)
-        mb = tmp.stat().st_size / 2**20
-        if max_mb is not None and mb > max_mb:
-            tmp.unlink()
-            lines.append(f"{name}: {mb:.1f} MB, over --max-checkpoint-mb {max_mb:g}; left out")
+        mb = _keep_under(tmp, path, max_mb)
+        if mb is None:
+            lines.append(f"{name}: over --max-checkpoint-mb {max_mb:g}; left out")
             continue
-        tmp.replace(path)
         gone = len(rat_steps(cfg)) - len(steps)
         lines.append(
             f"wrote {path} (steps {steps[0]}-{steps[-1]}, {len(steps)} checkpoints"
