@@ -293,3 +293,14 @@ def test_report_shows_the_long_runs(long_run, tmp_path):
     section = text[text.index("### Samplers on the long runs") : text.index("## Protocol")]
     row = next(x for x in section.splitlines() if x.startswith("| halfcheetah-medium-expert |"))
     assert row.split(" | ")[5] == "61.5 ± 2.0"
+    # the long ant-maze cells' trajectory figures go to the long section, the others' stay out
+    for name in ("trajectories_antmaze-umaze.png", "trajectories_antmaze-umaze_long.png"):
+        (tmp_path / name).write_bytes(b"")
+    short, long_figs = figures.trajectory_figures(tmp_path)
+    assert [p.name for p in short] == ["trajectories_antmaze-umaze.png"]
+    assert [p.name for p in long_figs] == ["trajectories_antmaze-umaze_long.png"]
+    text = report.render(
+        {}, {}, long=long, long_trajectories=["r/trajectories_antmaze-umaze_long.png"]
+    )
+    section = text[text.index("## Long runs") : text.index("## Protocol")]
+    assert "![trajectories_antmaze-umaze_long](r/trajectories_antmaze-umaze_long.png)" in section

@@ -237,6 +237,8 @@ def cmd_report(args) -> int:
     # and wins for its maze dataset.
     for record in figures.committed_trajectories(args.metrics).values():
         print(f"wrote {figures.plot_trajectory_record(record, fig_dir)}")
+    for record in figures.committed_trajectories(args.long_metrics).values():
+        print(f"wrote {figures.plot_trajectory_record(record, fig_dir, figures.LONG_SUFFIX)}")
     for run_dir in args.trajectories:
         png, kept = figures.trajectories(
             run_dir, fig_dir, args.trajectory_episodes, metrics_root=args.metrics
@@ -259,11 +261,15 @@ def cmd_report(args) -> int:
         return made
 
     made = curves(sums, "")
-    trajs = [os.path.relpath(p, out.parent) for p in sorted(fig_dir.glob("trajectories_*.png"))]
+    trajs, long_trajs = (
+        [os.path.relpath(p, out.parent) for p in paths]
+        for paths in figures.trajectory_figures(fig_dir)
+    )
     behaviour = report.behaviour_scores(sums, args.datasets_md)
     documented = report.documented_datasets(args.datasets_md)
     long = report.load_summaries(args.long_metrics)
-    text = report.render(sums, behaviour, made, trajs, documented, long, curves(long, "_long"))
+    long_curves = curves(long, figures.LONG_SUFFIX)
+    text = report.render(sums, behaviour, made, trajs, documented, long, long_curves, long_trajs)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(f"wrote {out}")

@@ -120,19 +120,30 @@ def write_trajectory(path: str | Path, record: dict[str, np.ndarray]) -> Path:
     return path
 
 
-def plot_trajectory_record(path: str | Path, out_dir: str | Path) -> Path:
-    """Draw a trajectory record file over its maze: `trajectories_<dataset>.png` in `out_dir`."""
+LONG_SUFFIX = "_long"  # figures of the long runs (`results/metrics_long`): `<name>_long.png`
+
+
+def plot_trajectory_record(path: str | Path, out_dir: str | Path, suffix: str = "") -> Path:
+    """Draw a trajectory record file over its maze: `trajectories_<dataset><suffix>.png` in
+    `out_dir`."""
     with np.load(path) as f:
-        return draw_trajectories({k: f[k] for k in f.files}, out_dir)
+        return draw_trajectories({k: f[k] for k in f.files}, out_dir, suffix)
 
 
-def draw_trajectories(r: dict[str, np.ndarray], out_dir: str | Path) -> Path:
+def trajectory_figures(fig_dir: str | Path) -> tuple[list[Path], list[Path]]:
+    """The trajectory figures in `fig_dir`: (the tables' runs', the long runs')."""
+    found = sorted(Path(fig_dir).glob("trajectories_*.png"))
+    long = [p for p in found if p.stem.endswith(LONG_SUFFIX)]
+    return [p for p in found if p not in long], long
+
+
+def draw_trajectories(r: dict[str, np.ndarray], out_dir: str | Path, suffix: str = "") -> Path:
     """Draw a trajectory record (`trajectory_record`) over its maze."""
     from mjx_edp.envs import mazes
     from mjx_edp.envs.plotting import plot_trajectories
 
     dataset, algo = str(r["dataset"]), str(r["algo"])
-    out = Path(out_dir) / f"trajectories_{dataset}.png"
+    out = Path(out_dir) / f"trajectories_{dataset}{suffix}.png"
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_trajectories(
         mazes.get_maze(str(r["maze"])),

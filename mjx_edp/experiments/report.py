@@ -806,11 +806,15 @@ def _length_note(loco: list[dict]) -> str:
 
 
 def long_section(
-    long: Summaries, behaviour: dict[str, float], figures: dict[str, str]
+    long: Summaries,
+    behaviour: dict[str, float],
+    figures: dict[str, str],
+    trajectories: list[str] = (),
 ) -> list[str]:
     """The long runs' table: per dataset the behaviour data's score, then RAT and OMS with EAS-50
     and with one sample (mean ± std over seeds), the paper's D4RL numbers, and each cell's cost;
-    the per-algorithm averages over the measured datasets and the learning curves."""
+    the per-algorithm averages over the measured datasets, the learning curves and the ant-maze
+    cells' trajectories."""
     got = [s for t in ("locomotion", "antmaze") for s in _own(long, t)]
     if not got:
         return [f"{DASH} (no long run yet: `{LONG_METRICS}/` is empty)"]
@@ -874,6 +878,14 @@ def long_section(
     for family in ("locomotion", "antmaze"):
         if family in figures:
             lines += ["", f"![learning curves, {family}, long runs]({figures[family]})"]
+    if trajectories:
+        lines += [
+            "",
+            "Ant-maze trajectories of the long runs: the last checkpoint of seed 0, its first "
+            f"{RECORD_EPISODES} evaluation episodes (as under *Ant-maze trajectories*).",
+            "",
+            *(f"![{Path(p).stem}]({p})" for p in trajectories),
+        ]
     if _own(long, "samplers"):
         lines += [
             "",
@@ -923,6 +935,7 @@ def render(
     documented: dict[str, dict] | None = None,
     long: Summaries | None = None,
     long_figures: dict[str, str] | None = None,
+    long_trajectories: list[str] | None = None,
 ) -> str:
     figures = figures or {}
     other = other_sample_cells(sums, documented or {})
@@ -954,7 +967,7 @@ def render(
         "",
         "## Long runs",
         "",
-        *long_section(long or {}, behaviour, long_figures or {}),
+        *long_section(long or {}, behaviour, long_figures or {}, long_trajectories or []),
         "",
         "## Protocol",
         "",
