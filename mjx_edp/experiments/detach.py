@@ -192,10 +192,17 @@ def pack_eval_checkpoints(metrics: str | Path, out: Path, max_mb: float | None) 
             lines.append(f"{name}: over --max-checkpoint-mb {max_mb:g}; left out")
             continue
         gone = len(rat_steps(cfg)) - len(steps)
+        full = sum(
+            p.stat().st_size
+            for s in steps
+            for p in (ck.checkpoint_dir(run_dir) / str(s)).rglob("*")
+            if p.is_file()
+        )
         lines.append(
-            f"wrote {path} (steps {steps[0]}-{steps[-1]}, {len(steps)} checkpoints"
+            f"wrote {path} (steps {steps[0]}-{steps[-1]}, {len(steps)} checkpoint"
+            + ("s" if len(steps) > 1 else "")
             + (f", {gone} of RAT's not in the run" if gone else "")
-            + f", {mb:.1f} MB)"
+            + f", {mb:.1f} MB; the run's own {full / 2**20:.1f} MB on disk)"
         )
     return lines
 
