@@ -367,6 +367,33 @@ def test_eas_candidates_script_takes_sampling_fields(runs, capsys):
         script.main([*base, "--sampling", "colour=1"])
 
 
+@pytest.mark.slow  # a diagnostic script over the eval CLI's run reading
+def test_sampler_distance_script(runs, tmp_path, capsys):
+    """scripts/sampler_distance.py: sliced W1 is 0 between equal sets and the shift between
+    shifted ones; on a run, one row per sampler after the DDPM floor, each measured."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "sampler_distance.py"
+    spec = importlib.util.spec_from_file_location("sampler_distance", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    x = np.random.default_rng(0).normal(size=(64, 3, 2))
+    dirs = np.array([[1.0, 0.0], [0.0, 1.0]])
+    np.testing.assert_allclose(script.sliced_w1(x, x, dirs), 0.0)
+    np.testing.assert_allclose(script.sliced_w1(x + [0.5, 0.0], x, dirs), 0.25)  # mean over dirs
+    _, a, _ = runs
+    out = tmp_path / "d.json"
+    argv = [str(a), "--step", "40", "--states", "4", "--samples", "16", "--paper-nfe", "15", "30"]
+    assert script.main([*argv, "--out", str(out)]) == 0
+    rec = json.loads(out.read_text())
+    assert [r["nfe"] for r in rec["rows"]][1:] == [15, 15, 15, 15, 30]
+    assert rec["rows"][0]["sampler"].startswith("DDPM")
+    for r in rec["rows"]:
+        assert np.isfinite(r["sw1"]) and r["sw1"] > 0 and r["spread_ratio"] > 0
+    assert "| DPM-Solver++ 3S, time-quadratic | 15 |" in capsys.readouterr().out
+
+
 def test_gymnasium_cross_check(runs, tmp_path):
     _, a, _ = runs
     out = tmp_path / "gym"
