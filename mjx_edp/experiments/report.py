@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -809,7 +810,7 @@ def long_section(
     long: Summaries,
     behaviour: dict[str, float],
     figures: dict[str, str],
-    trajectories: list[str] = (),
+    trajectories: Sequence[str] = (),
 ) -> list[str]:
     """The long runs' table: per dataset the behaviour data's score, then RAT and OMS with EAS-50
     and with one sample (mean ± std over seeds), the paper's D4RL numbers, and each cell's cost;
