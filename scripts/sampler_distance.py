@@ -1,6 +1,6 @@
 """How far each sampler's actions are from the diffusion policy it samples, on dataset states.
 
-    python scripts/sampler_distance.py RUN --step N [--states 200] [--samples 128] [--nfe 15]
+    python scripts/sampler_distance.py RUN --step N [--states 200] [--samples 256] [--nfe 15]
         [--paper-nfe 15 30 50] [--seed-index 0] [--out FILE.json]
 
 The reference is the trained model's own ancestral sampler, DDPM over all K diffusion steps
@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     p.add_argument("run")
     p.add_argument("--step", type=int, required=True)
     p.add_argument("--states", type=int, default=200)
-    p.add_argument("--samples", type=int, default=128)
+    p.add_argument("--samples", type=int, default=256)
     p.add_argument("--nfe", type=int, default=15)
     p.add_argument("--paper-nfe", type=int, nargs="*", default=[15, 30, 50])
     p.add_argument("--seed-index", type=int, default=0)
