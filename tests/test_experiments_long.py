@@ -214,10 +214,10 @@ def test_detached_run_and_collect(long_run, tmp_path, capsys):
     assert "over --max-checkpoint-mb" in capsys.readouterr().out
 
 
-def test_evaluation_copies_score_as_the_run_and_refuse_to_resume(long_run, tmp_path, capsys):
+def test_evaluation_copies_act_as_the_run_and_refuse_to_resume(long_run, tmp_path, capsys):
     """`collect --eval-checkpoints`: each cell's RAT-window checkpoints, only what `act` reads
-    kept (EDP's optimiser states and target networks are zeros), score as the originals with
-    the same keys and EAS; training refuses to resume from them."""
+    kept (EDP's optimiser states and target networks are zeros), act as the originals with the
+    same keys, with EAS and without; training refuses to resume from them."""
     import jax
 
     from mjx_edp.eval import batch
@@ -246,8 +246,16 @@ def test_evaluation_copies_score_as_the_run_and_refuse_to_resume(long_run, tmp_p
     ]  # fmt: skip
     assert any(".critic_opt" in z for z in zeroed) and any(".policy_target" in z for z in zeroed)
     assert not any(z.startswith((".policy[", ".critic[")) for z in zeroed)
-    (a, b), _ = batch.evaluate_runs([copy, orig], episodes=2, seed=0)
-    np.testing.assert_array_equal(a["returns"], b["returns"])
+    # evaluation only calls `act`: the same actions from both, with EAS (the critic) and without
+    obs = jax.random.normal(jax.random.PRNGKey(1), (16, copy.obs_dim))
+    assert copy.spec.sampling.num_candidates > 1  # the run evaluates with EAS
+    for sampling in (copy.spec.sampling, dataclasses.replace(copy.spec.sampling, num_candidates=1)):
+        act = jax.jit(copy.spec.agent.act, static_argnums=3)
+        a, b = (
+            act(jax.tree.map(lambda x: x[-1, 0], r.states), obs, jax.random.PRNGKey(2), sampling)
+            for r in (copy, orig)
+        )
+        np.testing.assert_array_equal(a, b)
     # resuming it is refused, naming why
     cfg = RunConfig.from_stored(json.loads((copy_dir / ck.CONFIG_FILE).read_text())["config"])
     more = dataclasses.replace(
