@@ -194,9 +194,9 @@ def write_evaluation_copy(run_dir: str | os.PathLike, steps: list[int], dest: st
     """A copy of the run directory at `dest/<run name>` with its checkpoints at `steps`, in which
     every agent-state array `act` does not read (optimiser states, target networks) is zeros:
     `mjx_edp.eval` and the experiment runner's evaluation cells score it as the original, and it
-    compresses to what the policy and critic weigh (an EDP-TD3 checkpoint: 5 of 20 MB). Its meta
-    says `evaluation_only`, and training refuses to resume from it. The run's own files
-    (config, run info, metrics) are copied as they are."""
+    compresses to what the policy and critic weigh (a 3-seed EDP-TD3 checkpoint: 4.5 of 17.7 MB
+    on disk). Its meta says `evaluation_only`, and training refuses to resume from it. The run's
+    own files (config, run info, metrics) are copied as they are."""
     run_dir = Path(run_dir).resolve()
     cfg = read_run_config(run_dir)
     out = Path(dest) / run_dir.name
