@@ -104,3 +104,17 @@ def test_halfcheetah_one_step_and_mean_return():
         f"halfcheetah mean return over {n_episodes} x {horizon} steps: MJX {ours:.2f}, C {ref:.2f}"
     )
     assert abs(ours - ref) < 0.05 * abs(ref) + 5.0
+
+
+def test_total_mass_applied_after_compile_gives_the_same_model():
+    from mjx_edp.envs import assets
+
+    reference = assets.load_spec("half_cheetah.xml").compile()  # the deprecated compiler path
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # compile_spec must not use the deprecated attribute
+        model = assets.compile_spec(assets.load_spec("half_cheetah.xml"))
+    assert np.isclose(model.body_mass.sum(), 14.0)
+    fields = [f for f in dir(reference) if isinstance(getattr(reference, f, None), np.ndarray)]
+    assert "body_inertia" in fields and "dof_invweight0" in fields
+    differ = [f for f in fields if not np.array_equal(getattr(reference, f), getattr(model, f))]
+    assert not differ, f"compiled models differ in {differ}"

@@ -113,7 +113,7 @@ def build_model(config: AntMazeConfig) -> mujoco.MjModel:
                 condim=3,
             )
     assets.add_contact_culling(spec, config.max_geom_pairs, config.max_contact_points)
-    return spec.compile()
+    return assets.compile_spec(spec)
 
 
 class AntMaze(MjxEnv):

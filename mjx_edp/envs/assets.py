@@ -38,6 +38,20 @@ def load_spec(filename: str) -> mujoco.MjSpec:
     return spec
 
 
+def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """`spec.compile()`, with the compiler's `settotalmass` (half_cheetah.xml: 14) applied to the
+    compiled model instead: MuJoCo deprecates the attribute, and scaling afterwards with
+    `mj_setTotalmass` + `mj_setConst` gives the same model, bit for bit (tests/test_env_fidelity.py)."""
+    total = spec.compiler.settotalmass
+    if total <= 0:
+        return spec.compile()
+    spec.compiler.settotalmass = -1.0
+    model = spec.compile()
+    mujoco.mj_setTotalmass(model, total)
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+    return model
+
+
 def apply_solver_options(
     spec: mujoco.MjSpec,
     *,

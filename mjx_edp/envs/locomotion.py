@@ -91,7 +91,7 @@ def _build_model(task: _Task, config: LocomotionConfig):
             else:
                 geom.conaffinity = 1
                 geom.contype = 0
-    return spec.compile()
+    return assets.compile_spec(spec)
 
 
 class Locomotion(MjxEnv):
