@@ -109,7 +109,9 @@ def test_halfcheetah_one_step_and_mean_return():
 def test_total_mass_applied_after_compile_gives_the_same_model():
     from mjx_edp.envs import assets
 
-    reference = assets.load_spec("half_cheetah.xml").compile()  # the deprecated compiler path
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reference = assets.load_spec("half_cheetah.xml").compile()  # the deprecated path
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # compile_spec must not use the deprecated attribute
         model = assets.compile_spec(assets.load_spec("half_cheetah.xml"))
