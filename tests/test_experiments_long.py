@@ -296,9 +296,11 @@ def test_report_shows_the_long_runs(long_run, tmp_path):
     name = tables.sampler_name("pp2m_logsnr", 50)
     cost = {"program": {"run_s": 9.0}, "device_kind": "NVIDIA H200", "device_count": 1}
     rat = {"mean": 61.5, "std": 2.0, "per_seed": []}
-    long["samplers"] = {f"halfcheetah-medium-expert__{name}": {"rat": rat, "cost": cost}}
+    cell = {"rat": rat, "cost": cost, "episodes": 10}
+    long["samplers"] = {f"halfcheetah-medium-expert__{name}": cell}
     text = report.render({}, {}, long=long)
     section = text[text.index("### Samplers on the long runs") : text.index("## Protocol")]
+    assert "last 10 checkpoints, 10 episodes per seed at each:" in section
     row = next(x for x in section.splitlines() if x.startswith("| halfcheetah-medium-expert |"))
     assert row.split(" | ")[5] == "61.5 ± 2.0"
     # the long ant-maze cells' trajectory figures go to the long section, the others' stay out

@@ -887,13 +887,15 @@ def long_section(
             "",
             *(f"![{Path(p).stem}]({p})" for p in trajectories),
         ]
-    if _own(long, "samplers"):
+    if samplers := _own(long, "samplers"):
+        counts = sorted({s["episodes"] for s in samplers})
+        each = " or ".join(str(n) for n in counts)
         lines += [
             "",
             "### Samplers on the long runs' policies",
             "",
             "The samplers table below (same protocol) on the long EDP-TD3 runs' last 10 "
-            "checkpoints, each evaluated with its run's episode count for RAT's window:",
+            f"checkpoints, {each} episodes per seed at each:",
             "",
             *samplers_section(long),
         ]
