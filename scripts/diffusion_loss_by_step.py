@@ -31,18 +31,9 @@ import numpy as np
 import optax
 
 from mjx_edp.agents import edp
-from mjx_edp.data import registry
 from mjx_edp.diffusion import losses
 from mjx_edp.diffusion.schedules import make_schedule
-from mjx_edp.eval import batch
-
-
-def _load(path: str, step: int, seed_index: int):
-    run = batch.load_run(path, [step])
-    state = jax.tree.map(lambda x: x[0, seed_index], run.states)
-    if not isinstance(state, edp.EDPState):
-        raise SystemExit(f"error: {path} is a {run.config.algo.name} run; this looks at EDP")
-    return run.config, state
+from mjx_edp.eval import probe
 
 
 def _iql_weight(state: edp.EDPState, obs, act) -> jax.Array:
@@ -139,10 +130,8 @@ def main(argv=None) -> int:
     p.add_argument("--per-bin", type=int, default=10, help="diffusion steps sampled per range")
     p.add_argument("--seed-index", type=int, default=0)
     args = p.parse_args(argv)
-    cfg, state = _load(args.run, args.step, args.seed_index)
-    data = registry.load_transitions(cfg.dataset_path or cfg.dataset)
-    rows = np.linspace(0, len(data.obs) - 1, args.states).astype(int)
-    obs, act = jnp.asarray(np.asarray(data.obs)[rows]), jnp.asarray(np.asarray(data.action)[rows])
+    run, state, _ = probe.edp_seed(args.run, args.step, args.seed_index)
+    obs, act = probe.dataset_states(run.config, args.states)
     big_k = state.config.num_diffusion_steps
     edges = np.linspace(0, big_k, args.bins + 1).astype(int)
     key = jax.random.PRNGKey(0)
@@ -169,7 +158,7 @@ def main(argv=None) -> int:
         out["iql_weighted"] = binned(state, w)
         out["param_grad_norm_iql_weighted"] = param_grad_norms(state, obs, act, key, w)
     if args.compare:
-        _, other = _load(args.compare, args.step, args.seed_index)
+        _, other, _ = probe.edp_seed(args.compare, args.step, args.seed_index)
         out["compare"] = {
             "run": args.compare,
             "w1": binned(other),

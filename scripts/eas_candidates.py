@@ -20,14 +20,9 @@ import json
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from mjx_edp.agents import edp
-from mjx_edp.data import registry
-from mjx_edp.eval import __main__ as eval_cli
-from mjx_edp.eval import batch
-from mjx_edp.run.checkpoint import CheckpointError
-from mjx_edp.run.config import ConfigError
+from mjx_edp.eval import probe
 
 
 def main(argv=None) -> int:
@@ -38,27 +33,9 @@ def main(argv=None) -> int:
     p.add_argument("--seed-index", type=int, default=0)
     p.add_argument("--sampling", nargs="*", default=[], metavar="FIELD=VALUE")
     args = p.parse_args(argv)
-    try:  # the eval CLI's reading and checks of runs, checkpoints and sampling.* fields
-        given = eval_cli.parse(
-            [
-                f"run={args.run}",
-                f"checkpoints={args.step}",
-                *(f"sampling.{f}" for f in args.sampling),
-            ]
-        )
-        run = batch.load_run(given.runs[0], given.checkpoints)
-        if given.sampling:
-            run = batch.with_sampling(run, dict(given.sampling))
-    except (ConfigError, CheckpointError) as e:
-        raise SystemExit(f"error: {e}") from None
-    cfg = run.config
-    state = jax.tree.map(lambda x: x[0, args.seed_index], run.states)
-    if not isinstance(state, edp.EDPState):
-        raise SystemExit(f"error: {args.run} is a {cfg.algo.name} run; this looks at EDP's EAS")
+    run, state, overrides = probe.edp_seed(args.run, args.step, args.seed_index, args.sampling)
     sampling = run.spec.sampling
-    data = registry.load_transitions(cfg.dataset_path or cfg.dataset)
-    rows = np.linspace(0, len(data.obs) - 1, args.states).astype(int)
-    obs, act = jnp.asarray(np.asarray(data.obs)[rows]), jnp.asarray(np.asarray(data.action)[rows])
+    obs, act = probe.dataset_states(run.config, args.states)
     n = sampling.num_candidates
     flat = jnp.broadcast_to(obs, (n,) + obs.shape)
     cands = edp.sample_actions(state, state.policy, flat, jax.random.PRNGKey(0), sampling)
@@ -75,7 +52,7 @@ def main(argv=None) -> int:
     out = {
         "run": args.run,
         "step": args.step,
-        "sampling": dict(given.sampling),
+        "sampling": overrides,
         "states": args.states,
         "candidates": n,
         "q_data_action": float(critic(state.critic, obs, act).min(0).mean()),

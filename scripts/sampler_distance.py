@@ -29,13 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_edp.agents import edp
-from mjx_edp.data import registry
 from mjx_edp.diffusion.samplers import SamplingConfig
-from mjx_edp.eval import __main__ as eval_cli
-from mjx_edp.eval import batch
+from mjx_edp.eval import probe
 from mjx_edp.experiments.tables import POLICY_SAMPLERS, SAMPLER_LABELS
-from mjx_edp.run.checkpoint import CheckpointError
-from mjx_edp.run.config import ConfigError
 
 PAPER = "dpm3_time_uniform"
 DIRECTIONS = 64
@@ -68,20 +64,9 @@ def main(argv=None) -> int:
     p.add_argument("--seed-index", type=int, default=0)
     p.add_argument("--out", default=None, metavar="FILE.json")
     args = p.parse_args(argv)
-    try:  # the eval CLI's reading and checks of runs and checkpoints
-        given = eval_cli.parse([f"run={args.run}", f"checkpoints={args.step}"])
-        run = batch.load_run(given.runs[0], given.checkpoints)
-    except (ConfigError, CheckpointError) as e:
-        raise SystemExit(f"error: {e}") from None
-    cfg = run.config
-    state = jax.tree.map(lambda x: x[0, args.seed_index], run.states)
-    if not isinstance(state, edp.EDPState):
-        raise SystemExit(f"error: {args.run} is a {cfg.algo.name} run; it has no diffusion policy")
-    data = registry.load_transitions(cfg.dataset_path or cfg.dataset)
-    rows = np.linspace(0, len(data.obs) - 1, args.states).astype(int)
-    obs = jnp.broadcast_to(
-        jnp.asarray(np.asarray(data.obs)[rows]), (args.samples, args.states, run.obs_dim)
-    )
+    run, state, _ = probe.edp_seed(args.run, args.step, args.seed_index)
+    obs, _ = probe.dataset_states(run.config, args.states)
+    obs = jnp.broadcast_to(obs, (args.samples, args.states, run.obs_dim))
     base = dataclasses.replace(run.spec.sampling, num_candidates=1)
 
     def draw(sampling: SamplingConfig, seed: int) -> tuple[np.ndarray, float]:

@@ -312,6 +312,26 @@ def test_sampler_overrides_are_applied_and_recorded(runs, tmp_path, capsys):
         batch.with_sampling(dataclasses.replace(run, config=td3bc), {"num_candidates": 1})
 
 
+def test_probe_reads_one_seed_as_the_eval_cli_does(runs):
+    """`eval.probe`, the diagnostic scripts' reading of a run: one seed's state at one step, the
+    sampling fields typed as the eval CLI types them, and dataset states spread end to end."""
+    from mjx_edp.data import registry
+    from mjx_edp.eval import probe
+
+    _, a, _ = runs
+    run, state, overrides = probe.edp_seed(str(a), 40, seed_index=1, sampling=["num_candidates=3"])
+    assert overrides == {"num_candidates": 3} and run.spec.sampling.num_candidates == 3
+    whole = batch.load_run(a, [40]).states
+    for got, leaf in zip(jax.tree.leaves(state), jax.tree.leaves(whole), strict=True):
+        np.testing.assert_array_equal(got, leaf[0, 1])
+    obs, act = probe.dataset_states(run.config, 5)
+    data = registry.load_transitions(run.config.dataset_path)
+    assert obs.shape == (5, run.obs_dim) and act.shape == (5, run.act_dim)
+    np.testing.assert_array_equal(np.asarray(obs)[[0, -1]], np.asarray(data.obs)[[0, -1]])
+    with pytest.raises(SystemExit, match="^error: .*checkpoint"):
+        probe.edp_seed(str(a), 41)
+
+
 @pytest.mark.slow  # a diagnostic script over the eval CLI's sampler overrides, tested above
 def test_sampler_variants_script(runs, tmp_path, capsys):
     """scripts/sampler_variants.py: the run's own sampler reproduces its training-time scores,
