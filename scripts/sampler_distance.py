@@ -69,17 +69,18 @@ def main(argv=None) -> int:
     obs = jnp.broadcast_to(obs, (args.samples, args.states, run.obs_dim))
     base = dataclasses.replace(run.spec.sampling, num_candidates=1)
 
-    def draw(sampling: SamplingConfig, seed: int) -> tuple[np.ndarray, float]:
+    def draw(sampling: SamplingConfig, *seeds: int) -> tuple[list[np.ndarray], float]:
+        """One compile, then a draw per seed; the seconds are the first draw's."""
         fn = jax.jit(lambda k: edp.sample_actions(state, state.policy, obs, k, sampling))
-        key = jax.random.PRNGKey(seed)
-        fn(key).block_until_ready()  # compile
-        t0 = time.perf_counter()
-        out = np.asarray(fn(jax.random.fold_in(key, 1)))
-        return out, time.perf_counter() - t0
+        fn(jax.random.PRNGKey(seeds[0])).block_until_ready()  # compile
+        outs, secs = [], []
+        for seed in seeds:
+            t0 = time.perf_counter()
+            outs.append(np.asarray(fn(jax.random.fold_in(jax.random.PRNGKey(seed), 1))))
+            secs.append(time.perf_counter() - t0)
+        return outs, secs[0]
 
-    ddpm = dataclasses.replace(base, method="ddpm")
-    ref, ref_s = draw(ddpm, 0)
-    ref2, _ = draw(ddpm, 1)
+    (ref, ref2), ref_s = draw(dataclasses.replace(base, method="ddpm"), 0, 1)
     dirs = np.random.default_rng(0).normal(size=(DIRECTIONS, run.act_dim))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     rows_out = [
@@ -90,7 +91,7 @@ def main(argv=None) -> int:
     plan += [(PAPER, n) for n in args.paper_nfe if n != args.nfe]
     for name, nfe in plan:
         sampling = dataclasses.replace(base, nfe=nfe, **dict(POLICY_SAMPLERS[name]))
-        x, secs = draw(sampling, 2)
+        (x,), secs = draw(sampling, 2)
         rows_out.append(
             {"sampler": SAMPLER_LABELS[name], "nfe": nfe, "seconds": secs, **compare(x, ref, dirs)}
         )
