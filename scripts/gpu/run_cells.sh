@@ -29,6 +29,9 @@
 # TD3+BC row of 3 datasets 1:42 in all (on an H200 with the loop's evaluations: 5:00); an EDP-TD3
 # row of 2 datasets 3:17-3:26, EDP-IQL 2:46; one dataset's 8 ablation cells 1:33 (hopper) - 1:59
 # (walker2d); a TD3+BC + EAS cell 0:30; generating 3 halfcheetah datasets 66 s, 2 walker2d 84 s.
+# On one H200's host (2026-12-25): hopper-medium and -expert side by side 95 s, then
+# hopper-medium-expert from them 11 s; its EDP-TD3 cell at 100k then trained and evaluated in
+# 2:36 with the evaluation compiled ahead.
 # EDP-TD3 and diffusion BC cells of one env train in one program (diffusion BC is EDP-TD3 with
 # eta = 0, traced per run), e.g. ... all 480 100000 halfcheetah-medium edp_td3 diffusion_bc.
 # ALSO_GENERATE (env, names): datasets for a later command, generated in the background.
