@@ -1233,6 +1233,27 @@ def test_report_sets_eas_beside_one_sample_at_the_first_and_last_checkpoint():
     assert report.eas_stage_section(sums) == []  # a run without both re-evaluations: no section
 
 
+def test_long_report_measures_each_cells_trend_at_the_end():
+    """RAT's window against the 10 evaluations before it, and each seed's slope over the second
+    half, per 100k steps; a curve shorter than two windows is left out, none gives no section."""
+    steps = [10_000 * (i + 1) for i in range(40)]  # 400k steps
+    # seed 0 rises 1 point per 10k (10 per 100k), seed 1 is flat at 50
+    rising = [[s / 10_000, 50.0] for s in steps]
+    long = {t: {} for t in report.TABLES}
+    long["locomotion"]["hopper-medium__edp_td3"] = {"eval_steps": steps, "eval_per_seed": rising}
+    long["locomotion"]["hopper-medium__td3bc"] = {
+        "eval_steps": steps[:19],
+        "eval_per_seed": [[1.0, 1.0]] * 19,  # 19 evaluations: too few for two windows of 10
+    }
+    lines = report.long_trend_section(long)
+    assert lines[0] == "### Long runs: still improving when they stop?"
+    # previous 10: seed 0 at 21..30 (mean 25.5), seed 1 at 50; last 10: 31..40 (35.5) and 50
+    assert "| hopper-medium | EDP-TD3 | 37.8 | 42.8 | +5.0 | 1 of 2 | +5.00 ± 5.00 |" in lines
+    assert not any(x.startswith("| hopper-medium | TD3+BC |") for x in lines)
+    del long["locomotion"]["hopper-medium__edp_td3"]
+    assert report.long_trend_section(long) == []
+
+
 def test_report_says_whether_the_rows_still_rise_when_the_runs_stop():
     """Last 3 evaluations against the 3 before them, per algorithm over its datasets; a curve
     too short for both windows is left out, and a table with none has no section."""

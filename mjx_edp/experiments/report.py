@@ -876,6 +876,8 @@ def long_section(
                 f"{_num(np.mean(one)) if len(one) == len(rows) else DASH} | "
                 f"{_num(np.mean([r[0] for r in refs])) if all(refs) else DASH} |"
             )
+    if trend := long_trend_section(long):
+        lines += ["", *trend]
     for family in ("locomotion", "antmaze"):
         if family in figures:
             lines += ["", f"![learning curves, {family}, long runs]({figures[family]})"]
@@ -900,6 +902,46 @@ def long_section(
             *samplers_section(long),
         ]
     return lines + ["", *long_todo(long)]
+
+
+def long_trend_section(long: Summaries, window: int = 10) -> list[str]:
+    """Are the long runs still improving when they stop? Per cell, the seeds' mean score over
+    the last `window` evaluations (RAT's) against the `window` before them, and each seed's
+    least-squares slope over the second half of training. Why: the locomotion rows stop short of
+    the paper's 2M steps, and a row still rising at the end says part of its gap (to the paper,
+    or to another row) is length; a flat one says more steps will not close it."""
+    rows = []
+    for table, datasets in (("locomotion", LOCOMOTION_DATASETS), ("antmaze", ANTMAZE_DATASETS)):
+        for d in datasets:
+            for a in LONG_ALGOS[table]:
+                s = _get(long, table, d, a) or {}
+                curve = np.asarray(s.get("eval_per_seed") or [], float)  # (evaluations, seeds)
+                steps = np.asarray(s.get("eval_steps") or [], float)
+                if curve.ndim != 2 or len(curve) < 2 * window or len(steps) != len(curve):
+                    continue
+                prev, last = curve[-2 * window : -window].mean(0), curve[-window:].mean(0)
+                half = steps >= steps[-1] / 2
+                slopes = [np.polyfit(steps[half] / 1e5, c, 1)[0] for c in curve[half].T]
+                rows.append(
+                    f"| {d} | {ALGO_LABELS[a]} | {_num(prev.mean())} | {_num(last.mean())} | "
+                    f"{np.mean(last - prev):+.1f} | {int((last > prev).sum())} of {len(last)} | "
+                    f"{np.mean(slopes):+.2f} ± {np.std(slopes):.2f} |"
+                )
+    if not rows:
+        return []
+    return [
+        "### Long runs: still improving when they stop?",
+        "",
+        f"Per cell, the seeds' mean score over the {window} evaluations before RAT's window and "
+        f"over RAT's last {window} (each evaluation with its episodes as above), and the "
+        "least-squares slope of each seed's scores against steps over the second half of "
+        "training, in points per 100,000 steps (mean ± std over seeds).",
+        "",
+        f"| dataset | algorithm | previous {window} | last {window} (RAT) | gain | seeds rising "
+        "| slope per 100k, second half |",
+        "|---|---|---:|---:|---:|---:|---:|",
+        *rows,
+    ]
 
 
 def long_todo(long: Summaries) -> list[str]:
