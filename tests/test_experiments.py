@@ -1240,7 +1240,12 @@ def test_long_report_measures_each_cells_trend_at_the_end():
     # seed 0 rises 1 point per 10k (10 per 100k), seed 1 is flat at 50
     rising = [[s / 10_000, 50.0] for s in steps]
     long = {t: {} for t in report.TABLES}
-    long["locomotion"]["hopper-medium__edp_td3"] = {"eval_steps": steps, "eval_per_seed": rising}
+    long["locomotion"]["hopper-medium__edp_td3"] = {
+        "eval_steps": steps,
+        "eval_per_seed": rising,
+        "one_sample": {"eval_steps": steps, "eval_per_seed": [[1.0, -s / 20_000] for s in steps]},
+    }
+    long["locomotion"]["walker2d-medium__td3bc"] = {"eval_steps": steps, "eval_per_seed": rising}
     long["locomotion"]["hopper-medium__td3bc"] = {
         "eval_steps": steps[:19],
         "eval_per_seed": [[1.0, 1.0]] * 19,  # 19 evaluations: too few for two windows of 10
@@ -1248,9 +1253,14 @@ def test_long_report_measures_each_cells_trend_at_the_end():
     lines = report.long_trend_section(long)
     assert lines[0] == "### Long runs: still improving when they stop?"
     # previous 10: seed 0 at 21..30 (mean 25.5), seed 1 at 50; last 10: 31..40 (35.5) and 50
-    assert "| hopper-medium | EDP-TD3 | 37.8 | 42.8 | +5.0 | 1 of 2 | +5.00 ± 5.00 |" in lines
+    # one sample: seed 0 flat, seed 1 falling 5 per 100k
+    assert (
+        "| hopper-medium | EDP-TD3 | 37.8 | 42.8 | +5.0 | 1 of 2 | +5.00 ± 5.00 | -2.50 ± 2.50 |"
+        in lines
+    )
+    assert "| walker2d-medium | TD3+BC | 37.8 | 42.8 | +5.0 | 1 of 2 | +5.00 ± 5.00 | — |" in lines
     assert not any(x.startswith("| hopper-medium | TD3+BC |") for x in lines)
-    del long["locomotion"]["hopper-medium__edp_td3"]
+    del long["locomotion"]["hopper-medium__edp_td3"], long["locomotion"]["walker2d-medium__td3bc"]
     assert report.long_trend_section(long) == []
 
 

@@ -904,28 +904,42 @@ def long_section(
     return lines + ["", *long_todo(long)]
 
 
+def _second_half_slopes(s: dict | None) -> list[float] | None:
+    """Each seed's least-squares slope of its scores against steps over the second half of
+    training, in points per 100,000 steps; None without a curve."""
+    curve = np.asarray((s or {}).get("eval_per_seed") or [], float)  # (evaluations, seeds)
+    steps = np.asarray((s or {}).get("eval_steps") or [], float)
+    if curve.ndim != 2 or len(curve) < 2 or len(steps) != len(curve):
+        return None
+    half = steps >= steps[-1] / 2
+    return [float(np.polyfit(steps[half] / 1e5, c, 1)[0]) for c in curve[half].T]
+
+
 def long_trend_section(long: Summaries, window: int = 10) -> list[str]:
     """Are the long runs still improving when they stop? Per cell, the seeds' mean score over
-    the last `window` evaluations (RAT's) against the `window` before them, and each seed's
-    least-squares slope over the second half of training. Why: the locomotion rows stop short of
-    the paper's 2M steps, and a row still rising at the end says part of its gap (to the paper,
-    or to another row) is length; a flat one says more steps will not close it."""
+    the last `window` evaluations (RAT's) against the `window` before them, and the seeds'
+    slopes over the second half of training, with EAS and with one sample. Why: the locomotion
+    rows stop short of the paper's 2M steps, and a row still rising at the end says part of its
+    gap (to the paper, or to another row) is length; a flat one says more steps will not close
+    it; the one-sample slope tells the policy's progress from the critic's, which EAS adds."""
+
+    def slope(s):
+        v = _second_half_slopes(s)
+        return DASH if v is None else f"{np.mean(v):+.2f} ± {np.std(v):.2f}"
+
     rows = []
     for table, datasets in (("locomotion", LOCOMOTION_DATASETS), ("antmaze", ANTMAZE_DATASETS)):
         for d in datasets:
             for a in LONG_ALGOS[table]:
                 s = _get(long, table, d, a) or {}
                 curve = np.asarray(s.get("eval_per_seed") or [], float)  # (evaluations, seeds)
-                steps = np.asarray(s.get("eval_steps") or [], float)
-                if curve.ndim != 2 or len(curve) < 2 * window or len(steps) != len(curve):
+                if curve.ndim != 2 or len(curve) < 2 * window:
                     continue
                 prev, last = curve[-2 * window : -window].mean(0), curve[-window:].mean(0)
-                half = steps >= steps[-1] / 2
-                slopes = [np.polyfit(steps[half] / 1e5, c, 1)[0] for c in curve[half].T]
                 rows.append(
                     f"| {d} | {ALGO_LABELS[a]} | {_num(prev.mean())} | {_num(last.mean())} | "
                     f"{np.mean(last - prev):+.1f} | {int((last > prev).sum())} of {len(last)} | "
-                    f"{np.mean(slopes):+.2f} ± {np.std(slopes):.2f} |"
+                    f"{slope(s)} | {slope(s.get('one_sample'))} |"
                 )
     if not rows:
         return []
@@ -935,11 +949,12 @@ def long_trend_section(long: Summaries, window: int = 10) -> list[str]:
         f"Per cell, the seeds' mean score over the {window} evaluations before RAT's window and "
         f"over RAT's last {window} (each evaluation with its episodes as above), and the "
         "least-squares slope of each seed's scores against steps over the second half of "
-        "training, in points per 100,000 steps (mean ± std over seeds).",
+        "training, in points per 100,000 steps (mean ± std over seeds), with EAS-50 and with one "
+        "sample (the policy alone).",
         "",
         f"| dataset | algorithm | previous {window} | last {window} (RAT) | gain | seeds rising "
-        "| slope per 100k, second half |",
-        "|---|---|---:|---:|---:|---:|---:|",
+        "| slope per 100k, second half | slope, 1 sample |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
         *rows,
     ]
 
