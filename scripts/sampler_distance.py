@@ -73,12 +73,11 @@ def main(argv=None) -> int:
         """One compile, then a draw per seed; the seconds are the first draw's."""
         fn = jax.jit(lambda k: edp.sample_actions(state, state.policy, obs, k, sampling))
         fn(jax.random.PRNGKey(seeds[0])).block_until_ready()  # compile
-        outs, secs = [], []
-        for seed in seeds:
-            t0 = time.perf_counter()
-            outs.append(np.asarray(fn(jax.random.fold_in(jax.random.PRNGKey(seed), 1))))
-            secs.append(time.perf_counter() - t0)
-        return outs, secs[0]
+        t0 = time.perf_counter()
+        outs = [np.asarray(fn(jax.random.fold_in(jax.random.PRNGKey(seeds[0]), 1)))]
+        secs = time.perf_counter() - t0
+        outs += [np.asarray(fn(jax.random.fold_in(jax.random.PRNGKey(s), 1))) for s in seeds[1:]]
+        return outs, secs
 
     (ref, ref2), ref_s = draw(dataclasses.replace(base, method="ddpm"), 0, 1)
     dirs = np.random.default_rng(0).normal(size=(DIRECTIONS, run.act_dim))

@@ -806,6 +806,15 @@ def _length_note(loco: list[dict]) -> str:
     return note + "; every row of a table has the same length."
 
 
+def _long_cells(long: Summaries):
+    """(dataset, algorithm, summary) of each measured long cell, in the tables' row order."""
+    for table, datasets in (("locomotion", LOCOMOTION_DATASETS), ("antmaze", ANTMAZE_DATASETS)):
+        for d in datasets:
+            for a in LONG_ALGOS[table]:
+                if (s := _get(long, table, d, a)) is not None:
+                    yield d, a, s
+
+
 def long_section(
     long: Summaries,
     behaviour: dict[str, float],
@@ -840,21 +849,16 @@ def long_section(
         "| device | wall | train it/s |",
         "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|",
     ]
-    for table, datasets in (("locomotion", LOCOMOTION_DATASETS), ("antmaze", ANTMAZE_DATASETS)):
-        for d in datasets:
-            for a in LONG_ALGOS[table]:
-                s = _get(long, table, d, a)
-                if s is None:
-                    continue
-                ref = paper.table5(d, a) or (None, None)
-                c = s["cost"]
-                rate = c.get("train_iterations_per_s")
-                lines.append(
-                    f"| {d} | {_num(behaviour.get(d))} | {ALGO_LABELS[a]} | {s['steps']:,} | "
-                    f"{ms(s['rat'])} | {ms(s['oms'])} | {_one(s, 'rat')} | {_one(s, 'oms')} | "
-                    f"{_num(ref[0])} | {_num(ref[1])} | {c.get('device_kind')} | {_minutes(s)} | "
-                    f"{_num(rate) if rate else DASH} |"
-                )
+    for d, a, s in _long_cells(long):
+        ref = paper.table5(d, a) or (None, None)
+        c = s["cost"]
+        rate = c.get("train_iterations_per_s")
+        lines.append(
+            f"| {d} | {_num(behaviour.get(d))} | {ALGO_LABELS[a]} | {s['steps']:,} | "
+            f"{ms(s['rat'])} | {ms(s['oms'])} | {_one(s, 'rat')} | {_one(s, 'oms')} | "
+            f"{_num(ref[0])} | {_num(ref[1])} | {c.get('device_kind')} | {_minutes(s)} | "
+            f"{_num(rate) if rate else DASH} |"
+        )
     lines += [
         "",
         "Averages over the datasets measured so far (means of per-dataset means; the paper's over "
@@ -928,19 +932,16 @@ def long_trend_section(long: Summaries, window: int = 10) -> list[str]:
         return DASH if v is None else f"{np.mean(v):+.2f} ± {np.std(v):.2f}"
 
     rows = []
-    for table, datasets in (("locomotion", LOCOMOTION_DATASETS), ("antmaze", ANTMAZE_DATASETS)):
-        for d in datasets:
-            for a in LONG_ALGOS[table]:
-                s = _get(long, table, d, a) or {}
-                curve = np.asarray(s.get("eval_per_seed") or [], float)  # (evaluations, seeds)
-                if curve.ndim != 2 or len(curve) < 2 * window:
-                    continue
-                prev, last = curve[-2 * window : -window].mean(0), curve[-window:].mean(0)
-                rows.append(
-                    f"| {d} | {ALGO_LABELS[a]} | {_num(prev.mean())} | {_num(last.mean())} | "
-                    f"{np.mean(last - prev):+.1f} | {int((last > prev).sum())} of {len(last)} | "
-                    f"{slope(s)} | {slope(s.get('one_sample'))} |"
-                )
+    for d, a, s in _long_cells(long):
+        curve = np.asarray(s.get("eval_per_seed") or [], float)  # (evaluations, seeds)
+        if curve.ndim != 2 or len(curve) < 2 * window:
+            continue
+        prev, last = curve[-2 * window : -window].mean(0), curve[-window:].mean(0)
+        rows.append(
+            f"| {d} | {ALGO_LABELS[a]} | {_num(prev.mean())} | {_num(last.mean())} | "
+            f"{np.mean(last - prev):+.1f} | {int((last > prev).sum())} of {len(last)} | "
+            f"{slope(s)} | {slope(s.get('one_sample'))} |"
+        )
     if not rows:
         return []
     return [
