@@ -1264,6 +1264,30 @@ def test_long_report_measures_each_cells_trend_at_the_end():
     assert report.long_trend_section(long) == []
 
 
+def test_long_report_compares_algorithms_on_the_datasets_both_have():
+    """The paired averages use only the datasets both rows measured, not each row's own."""
+    long = {t: {} for t in report.TABLES}
+
+    def cell(d, a, rat):
+        long["locomotion"][f"{d}__{a}"] = {"rat": {"mean": rat, "std": 0.0}}
+
+    cell("hopper-medium", "edp_td3", 40.0)
+    cell("walker2d-medium", "edp_td3", 80.0)
+    cell("walker2d-medium-replay", "edp_td3", 70.0)  # no TD3+BC row: left out of the pair
+    cell("hopper-medium", "td3bc", 50.0)
+    cell("walker2d-medium", "td3bc", 90.0)
+    cell("halfcheetah-medium", "td3bc", 10.0)  # no EDP-TD3 row: left out too
+    lines = report.long_paired_averages(long)
+    # the paper's Table 5: EDP-TD3 81.9 and 86.9, TD3+BC 54.0 and 53.4
+    assert lines[-1] == (
+        "| locomotion | EDP-TD3 against TD3+BC | 2 | hopper-medium, walker2d-medium | "
+        "60.0 against 70.0 | 84.4 against 53.7 |"
+    )
+    assert len(lines) == 5  # no diffusion BC row, no ant-maze pair
+    del long["locomotion"]["hopper-medium__td3bc"], long["locomotion"]["walker2d-medium__td3bc"]
+    assert report.long_paired_averages(long) == []
+
+
 def test_report_says_whether_the_rows_still_rise_when_the_runs_stop():
     """Last 3 evaluations against the 3 before them, per algorithm over its datasets; a curve
     too short for both windows is left out, and a table with none has no section."""

@@ -880,6 +880,8 @@ def long_section(
                 f"{_num(np.mean(one)) if len(one) == len(rows) else DASH} | "
                 f"{_num(np.mean([r[0] for r in refs])) if all(refs) else DASH} |"
             )
+    if paired := long_paired_averages(long):
+        lines += ["", *paired]
     if trend := long_trend_section(long):
         lines += ["", *trend]
     for family in ("locomotion", "antmaze"):
@@ -917,6 +919,44 @@ def _second_half_slopes(s: dict | None) -> list[float] | None:
         return None
     half = steps >= steps[-1] / 2
     return [float(np.polyfit(steps[half] / 1e5, c, 1)[0]) for c in curve[half].T]
+
+
+def long_paired_averages(long: Summaries) -> list[str]:
+    """Each table's first algorithm against each other one on only the datasets both have: the
+    averages above are over different datasets per row, so they do not compare rows."""
+    lines = []
+    for table in ("locomotion", "antmaze"):
+        first, *others = LONG_ALGOS[table]
+        for other in others:
+            pairs = [
+                (d, a, b)
+                for d in (LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS)
+                if (a := _get(long, table, d, first)) and (b := _get(long, table, d, other))
+            ]
+            if not pairs:
+                continue
+            refs = [(paper.table5(d, first), paper.table5(d, other)) for d, _, _ in pairs]
+            ref = (
+                f"{_num(np.mean([r[0][0] for r in refs]))} against "
+                f"{_num(np.mean([r[1][0] for r in refs]))}"
+                if all(r[0] and r[1] for r in refs)
+                else DASH
+            )
+            lines.append(
+                f"| {table} | {ALGO_LABELS[first]} against {ALGO_LABELS[other]} | {len(pairs)} "
+                f"| {', '.join(d for d, _, _ in pairs)} | "
+                f"{_num(np.mean([a['rat']['mean'] for _, a, _ in pairs]))} against "
+                f"{_num(np.mean([b['rat']['mean'] for _, _, b in pairs]))} | {ref} |"
+            )
+    if not lines:
+        return []
+    return [
+        "The same averages on only the datasets both algorithms have (RAT, EAS-50):",
+        "",
+        f"| table | algorithms | datasets | which | RAT | RAT ({paper.D4RL_LABEL}) |",
+        "|---|---|---:|---|---:|---:|",
+        *lines,
+    ]
 
 
 def long_trend_section(long: Summaries, window: int = 10) -> list[str]:
