@@ -449,6 +449,25 @@ def fidelity_table(r) -> list[str]:
 
 
 # (file name pattern, title, table); `{}` is the device class, cpu or gpu.
+def overlap_table(r) -> list[str]:
+    return [
+        f"EDP-TD3 training, {r['seeds']} runs in one program, {r['chunk']} updates per chunk, "
+        f"timed chunk by chunk: alone (before and after), and while a thread compiles hopper's "
+        f"EAS-50 evaluation of {r['episodes']} episodes (what `--compile-ahead` does beside a "
+        "training); medians over chunks:",
+        "",
+        "| training | steps/s | chunks |",
+        "|---|---:|---:|",
+        f"| alone | {r['steps_per_s_alone']:,.1f} | "
+        f"{len(r['chunks']['before']) + len(r['chunks']['after'])} |",
+        f"| beside the evaluation's compile ({r['eval_compile_s']:.0f} s) | "
+        f"{r['steps_per_s_beside_compile']:,.1f} | {len(r['chunks']['during'])} |",
+        "",
+        f"Ratio beside / alone: **{r['ratio_beside_over_alone']:.2f}x**; the training's compile "
+        f"{r['train_compile_s']:.1f} s.",
+    ]
+
+
 TABLES = (
     ("env_throughput_{}.json", "Env throughput", env_table),
     ("env_throughput_{}_hopper.json", "Env throughput, hopper", env_table),
@@ -476,6 +495,7 @@ TABLES = (
     ("compile_cache_{}_walker2d.json", "Persistent compilation cache, walker2d", cache_table),
     ("scaling_{}.json", "Scaling over devices", scaling_table),
     ("sampler_fidelity_{}.json", "Diffusion samplers against exact scores", fidelity_table),
+    ("compile_overlap_{}.json", "Training beside a compile", overlap_table),
 )
 
 KINDS = (("cpu", "CPU"), ("gpu", "One GPU"))
@@ -512,6 +532,8 @@ What each benchmark measures (a script in `benchmarks/`, `--help` for its option
 - `sampler_fidelity.py`: how far each diffusion sampler (DDPM, DPM-Solver orders 1-3 under each
   step spacing, DPM-Solver++ 2M and 3S) is from exact samples of Gaussian mixtures whose score
   is known in closed form, at 5 to 50 network evaluations.
+- `compile_overlap.py`: a training's pace while the evaluation's program compiles beside it, as
+  `--compile-ahead` does, against its pace alone.
 
 How to read the tables: each ratio compares two ways measured side by side in one run of one
 benchmark on one machine (in one process, or in processes the benchmark starts one after the

@@ -347,6 +347,27 @@ def test_stop_early_waits_for_a_tenth_of_the_run(iql_run, monkeypatch):
         hook(120)  # t=60: 100 steps in 60 s, 880 to go -> ends at 588 > 500
 
 
+def test_stop_early_measures_the_pace_after_the_compile_beside_it(iql_run, monkeypatch):
+    """While the evaluation compiles beside the training (`busy`), the slow pace then projects
+    nothing; the projection starts from the first checkpoint after the compile."""
+    s, cell, *_ = iql_run
+    cfg = runner.train_config(cell, dataclasses.replace(s, steps=200))  # checkpoints every 20
+    # 20 steps per 10 s while busy (to step 60), then 20 steps per 2 s
+    clock = iter([0.0, 10.0, 20.0, 22.0, 24.0, 26.0])
+    monkeypatch.setattr(runner.time, "perf_counter", lambda: next(clock))
+    compiling = iter([True, True, True, False, False, False])
+    hook = runner._budget_hook(cfg, 60.0, None, stop_early=True, busy=lambda: next(compiling))
+    for step in (20, 40, 60, 80, 100):  # from step 60 at t=20: 2 s per 20 steps, ends at 34
+        hook(step)
+    # the same pace without `busy` projects from the slow part: at step 40 (t=10), 20 steps in
+    # 10 s and 160 to go -> ends at 90 > 60
+    clock = iter([0.0, 10.0])
+    late = runner._budget_hook(cfg, 60.0, None, stop_early=True)
+    late(20)
+    with pytest.raises(runner._OutOfTime, match="past the time budget"):
+        late(40)
+
+
 def test_a_stop_waits_for_the_compile_ahead(iql_run, tmp_path, monkeypatch):
     """A run stopped by the time budget while the evaluation compiles beside it returns only
     once that compile has ended: XLA aborts a process that exits under a compile in flight."""

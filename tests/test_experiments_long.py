@@ -159,9 +159,9 @@ def test_eval_reserve_comes_off_the_training_budget(long_run, tmp_path, monkeypa
     seen = []
     real = runner._budget_hook
 
-    def spy(cfg, deadline, on_chunk, stop_early=False):
+    def spy(cfg, deadline, on_chunk, stop_early=False, busy=None):
         seen.append((deadline, stop_early))
-        return real(cfg, deadline, on_chunk, stop_early)
+        return real(cfg, deadline, on_chunk, stop_early, busy=busy)
 
     class Stop(Exception):
         pass

@@ -22,7 +22,8 @@ them), recorded in the summaries.
 training run stops right after its next checkpoint, so the same command resumes there; with
 `--stop-early` (run directories on a scratch disk that does not outlive the command) it stops
 as soon as its projected end, from its pace over at least a tenth of its steps, passes the
-budget. A stop waits for an evaluation compile in flight (`--compile-ahead`). Exit
+budget (a pace measured after the evaluation's compile ahead has ended: beside it the training
+runs slower, `benchmarks/compile_overlap.py`). A stop waits for an evaluation compile in flight (`--compile-ahead`). Exit
 status: 0 all done, 1 some cells not run (missing data, a diverged run), 2 a bad argument,
 3 stopped by the time budget (run it again).
 

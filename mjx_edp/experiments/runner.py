@@ -420,7 +420,17 @@ class _OutOfTime(Exception):
     """Raised after a checkpoint once the time budget is spent (args: step, why)."""
 
 
-def _budget_hook(cfg: RunConfig, deadline: float | None, on_chunk, stop_early: bool = False):
+def _budget_hook(
+    cfg: RunConfig,
+    deadline: float | None,
+    on_chunk,
+    stop_early: bool = False,
+    busy: Callable[[], bool] | None = None,
+):
+    """The training loop's per-chunk hook: stops after a checkpoint past `deadline` or, with
+    `stop_early`, once the pace projects the end past it. `busy()` says whether other work shares
+    the host now (the evaluation compiling ahead): the pace then is not the run's
+    (benchmarks/compile_overlap.py), so it is measured from the first checkpoint after."""
     every = cfg.train.checkpoint_every or cfg.eval.every
     first: list[tuple[int, float]] = []  # the first checkpoint seen: after compile and warm-up
 
@@ -436,6 +446,9 @@ def _budget_hook(cfg: RunConfig, deadline: float | None, on_chunk, stop_early: b
         if now > deadline:
             raise _OutOfTime(step, "time budget spent")
         if not stop_early:
+            return
+        if busy is not None and busy():
+            first.clear()
             return
         if not first:
             first.append((step, now))
@@ -592,11 +605,12 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
         # the deferred evaluation runs after the training: keep its reserve out of the budget
         reserve = s.eval_reserve if s.deferred_eval else 0.0
         train_deadline = None if deadline is None else deadline - reserve
-        hook = _budget_hook(group[0], train_deadline, on_chunk, s.stop_early)
         ahead = None
         if s.deferred_eval and compile_ahead(s):
             ahead = _CompileAhead(cfgs, s.final_episodes, s.one_sample)
             ahead.start()
+        busy = None if ahead is None else ahead.is_alive
+        hook = _budget_hook(group[0], train_deadline, on_chunk, s.stop_early, busy=busy)
         try:
             train_group(group, on_chunk=hook)
         except BaseException:

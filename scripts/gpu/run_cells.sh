@@ -31,7 +31,9 @@
 # (walker2d); a TD3+BC + EAS cell 0:30; generating 3 halfcheetah datasets 66 s, 2 walker2d 84 s.
 # On one H200's host (2026-12-25): hopper-medium and -expert side by side 95 s, then
 # hopper-medium-expert from them 11 s; its EDP-TD3 cell at 100k then trained and evaluated in
-# 2:36 with the evaluation compiled ahead.
+# 2:36 with the evaluation compiled ahead. On one H100's host (2026-12-25): halfcheetah-medium
+# (1M transitions) 112 s, halfcheetah-medium-replay beside it 47 s; TD3+BC on both at 1M steps,
+# one program of 6 runs with its deferred evaluation, 531 s (3,152 it/s).
 # EDP-TD3 and diffusion BC cells of one env train in one program (diffusion BC is EDP-TD3 with
 # eta = 0, traced per run), e.g. ... all 480 100000 halfcheetah-medium edp_td3 diffusion_bc.
 # ALSO_GENERATE (env, names): datasets for a later command, generated in the background.
