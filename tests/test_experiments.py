@@ -347,6 +347,40 @@ def test_stop_early_waits_for_a_tenth_of_the_run(iql_run, monkeypatch):
         hook(120)  # t=60: 100 steps in 60 s, 880 to go -> ends at 588 > 500
 
 
+def test_dry_run_estimates_each_program_from_a_measured_one(tmp_path):
+    """A program's wall time is scaled from the finished program of the same algorithms and
+    protocol (diffusion BC counts as EDP-TD3) with the nearest run count: linearly in steps and
+    in runs above the measured count; a CPU summary or another protocol is no reference."""
+    long = dict(steps=1_000_000, episodes=10, final_episodes=100, deferred_eval=True)
+
+    def measured(d, algo, runs, wall, shared=(), **kw):
+        cost = {"backend": "gpu", "device_kind": "H", "wall_s": wall, "compile_s": 0.0,
+                "runs_in_program": runs, "shared_with": [f"/r/{x}" for x in shared]}  # fmt: skip
+        m = {"dataset": d, "algo": algo, "kind": "train", "seeds": 3, "steps": 1_000_000,
+             "episodes": 10, "final_episodes": 100, "sampling": None, "cost": cost,
+             "written": "2026-12-24T00:00:00Z"}  # fmt: skip
+        return m | kw
+
+    refs = [
+        measured("walker2d-medium", "edp_td3", 9, 1260.0, ["walker2d-medium-replay__edp_td3"]),
+        measured("halfcheetah-medium-expert", "edp_td3", 6, 900.0, ["x__diffusion_bc"]),
+        measured("hopper-medium", "td3bc", 3, 300.0),
+        measured("hopper-medium", "td3bc", 3, 1.0, episodes=100),  # another protocol
+        measured("hopper-medium", "td3bc", 3, 2.0) | {"cost": {"backend": "cpu", "wall_s": 2.0}},
+    ]
+    s = runner.Settings(**long)
+    edp = (Cell("locomotion", "hopper-medium-replay", "edp_td3"),
+           Cell("locomotion", "hopper-medium-expert", "diffusion_bc"))  # fmt: skip
+    est = runner.estimate_program(edp, s, refs)  # 6 runs: the 6-run program, as it is
+    assert (est.ref, est.ref_runs, est.seconds) == ("halfcheetah-medium-expert__edp_td3", 6, 900.0)
+    td3bc = tuple(
+        Cell("locomotion", d, "td3bc") for d in ("hopper-medium-replay", "walker2d-medium")
+    )
+    est = runner.estimate_program(td3bc, dataclasses.replace(s, steps=2_000_000), refs)
+    assert est.seconds == 300.0 * 2 * 2  # twice the steps, twice the runs
+    assert runner.estimate_program(td3bc, dataclasses.replace(s, episodes=5), refs) is None
+
+
 def test_stop_early_measures_the_pace_after_the_compile_beside_it(iql_run, monkeypatch):
     """While the evaluation compiles beside the training (`busy`), the slow pace then projects
     nothing; the projection starts from the first checkpoint after the compile."""

@@ -15,7 +15,8 @@
 
 TABLE: locomotion | antmaze | table6 | ablations | samplers | all (`mjx_edp.experiments.tables`).
 `run` trains / evaluates every cell not yet summarised, one after another, resuming an interrupted
-run; `--dry-run` only prints what it would do. `--set` overrides any RunConfig key for every
+run; `--dry-run` only prints what it would do, with each training program's wall time scaled
+from a measured program under `--metrics` (`runner.estimate_program`). `--set` overrides any RunConfig key for every
 cell (`--set train.chunk=500 --set algo.hidden=[64,64]`; values read as the training CLI reads
 them), recorded in the summaries.
 `--time-budget` ends a command with a wall-clock limit cleanly: no cell starts after it, and a

@@ -47,6 +47,7 @@ conflict and nothing runs until it is resolved (move the summary away, or repeat
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import functools
 import json
 import logging
@@ -65,7 +66,7 @@ from mjx_edp.eval import batch
 from mjx_edp.eval import metrics as em
 from mjx_edp.experiments import figures, variants
 from mjx_edp.experiments import summary as sm
-from mjx_edp.experiments.report import documented_datasets, sample_id
+from mjx_edp.experiments.report import SHARED_PROGRAM, documented_datasets, sample_id
 from mjx_edp.experiments.tables import EAS_ALGO, Cell, with_sources
 from mjx_edp.run import checkpoint as ck
 from mjx_edp.run.config import (
@@ -955,15 +956,112 @@ def run_order(
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """A training program's wall time, scaled from a measured program of the same algorithms."""
+
+    seconds: float
+    ref: str  # the measured cell whose program it is scaled from
+    ref_runs: int
+    ref_steps: int
+    device: str
+
+
+def _program_algos(algos) -> tuple[str, ...]:
+    """The training programs of `algos`: one program trains diffusion BC as EDP-TD3, at its cost."""
+    return tuple(sorted({SHARED_PROGRAM.get(a, a) for a in algos}))
+
+
+def _measured_algos(summary: dict) -> tuple[str, ...]:
+    """The programs a measured cell's program trained (its own and those it shared with)."""
+    shared = summary.get("cost", {}).get("shared_with") or []
+    return _program_algos([summary["algo"], *(Path(p).name.split("__")[-1] for p in shared)])
+
+
+def estimate_program(
+    members: tuple[Cell, ...], s: Settings, measured: list[dict]
+) -> Estimate | None:
+    """The wall time of the training program of `members` (compile, training, its evaluations),
+    scaled linearly in steps and in runs (more runs in one program cost at most that) from a
+    finished program of the same algorithms and evaluation protocol on an accelerator: the one
+    with the nearest run count, the last measured among those. None where nothing compares."""
+    runs = len(members) * s.seeds
+    algos = _program_algos(c.algo for c in members)
+    steps = train_config(members[0], s).train.steps
+    fits = []
+    for m in measured:
+        cost = m.get("cost", {})
+        if (
+            cost.get("backend") in (None, "cpu")
+            or not cost.get("wall_s")
+            or _measured_algos(m) != algos
+            or m.get("episodes") != s.episodes
+            or m.get("final_episodes") != (s.final_episodes if s.deferred_eval else None)
+            or (
+                m.get("sampling")
+                and bool(m.get("one_sample")) != (s.one_sample and s.deferred_eval)
+            )
+        ):
+            continue
+        ref_runs = int(cost.get("runs_in_program") or m["seeds"])
+        fits.append((abs(ref_runs - runs), -_written(m), m, ref_runs))
+    if not fits:
+        return None
+    _, _, m, ref_runs = min(fits, key=lambda f: f[:2])
+    wall = m["cost"]["wall_s"] + m["cost"].get("compile_s", 0.0)
+    scale = steps / m["steps"] * max(1.0, runs / ref_runs)
+    return Estimate(wall * scale, f"{m['dataset']}__{m['algo']}", ref_runs, m["steps"],
+                    m["cost"].get("device_kind") or "?")  # fmt: skip
+
+
+def _written(summary: dict) -> float:
+    try:
+        return datetime.datetime.fromisoformat(summary.get("written", "")).timestamp()
+    except (TypeError, ValueError):
+        return 0.0
+
+
+def _measured(s: Settings, table: str) -> list[dict]:
+    return [
+        m
+        for p in sorted((Path(s.metrics) / table).glob("*.json"))
+        if (m := sm.read_summary(p)) is not None and m.get("kind", "train") == "train"
+    ]
+
+
 def describe_plan(steps: list[tuple[Cell, Status]], s: Settings | None = None) -> str:
-    """The plan, one line per cell, in run order; with `s`, which cells train in one program."""
+    """The plan, one line per cell, in run order; with `s`, which cells train in one program
+    and about how long each program takes (`estimate_program`, from the summaries under
+    `s.metrics`), their sum, and whether it fits `s.time_budget`."""
     groups = all_groups(steps, s) if s is not None else {}
     steps = run_order(steps, groups)
     lines = [f"{len(steps)} cells ({sum(st.needs_work for _, st in steps)} to run):"]
+    measured: dict[str, list[dict]] = {}
+    total, unknown = 0.0, 0
     for i, (cell, st) in enumerate(steps, 1):
         members = groups.get(cell, (cell,))
         what = "evaluation" if cell.kind == "evaluate" else "program"
         shared = _with(members, s) if members[0] == cell else f", in {members[0].key}'s {what}"
         line = f"  [{i}/{len(steps)}] {cell.table}/{cell.key}: {st.action} ({st.detail})"
+        if s is not None and cell.kind == "train" and st.action in TRAINS and members[0] == cell:
+            if cell.table not in measured:
+                measured[cell.table] = _measured(s, cell.table)
+            est = estimate_program(members, s, measured[cell.table])
+            if est is None:
+                unknown += 1
+            else:
+                total += est.seconds
+                line += (
+                    f"; about {est.seconds / 60:.0f} min on {est.device} (from {est.ref}'s "
+                    f"program: {est.ref_runs} runs, {est.ref_steps:,} steps)"
+                )
         lines.append(line + shared)
+    if total:
+        end = f"estimated training programs: about {total / 60:.0f} min"
+        if unknown:
+            end += f" and {unknown} with no measured program to compare"
+        if s.time_budget is not None:
+            verdict = "fits" if total <= s.time_budget else "does not fit"
+            end += f"; {verdict} the time budget of {s.time_budget / 60:.0f} min"
+        lines.append(end + " (datasets to generate not counted)")
     return "\n".join(lines)
