@@ -381,6 +381,23 @@ def test_dry_run_estimates_each_program_from_a_measured_one(tmp_path):
     assert runner.estimate_program(td3bc, dataclasses.replace(s, episodes=5), refs) is None
 
 
+def test_the_readme_long_runs_table_is_the_committed_summaries():
+    """README.md's long-runs table is what `report` writes from the committed summaries (run
+    `python -m mjx_edp.experiments report` after adding one), and only its markers' text moves."""
+    root = Path(__file__).resolve().parents[1]
+    long = report.load_summaries(root / "results" / "metrics_long")
+    sums = report.load_summaries(root / "results" / "metrics")
+    behaviour = report.behaviour_scores(sums, root / "docs" / "datasets.md")
+    table = report.readme_long_table(long, behaviour)
+    readme = (root / "README.md").read_text()
+    assert report.with_readme_table(readme, table) == readme
+    text = f"intro\n{report.README_BEGIN}\nold\n{report.README_END}\nafter\n"
+    assert report.with_readme_table(text, ["| new |"]) == (
+        f"intro\n{report.README_BEGIN}\n| new |\n{report.README_END}\nafter\n"
+    )
+    assert report.with_readme_table("no markers", ["| new |"]) is None
+
+
 def test_stop_early_measures_the_pace_after_the_compile_beside_it(iql_run, monkeypatch):
     """While the evaluation compiles beside the training (`busy`), the slow pace then projects
     nothing; the projection starts from the first checkpoint after the compile."""

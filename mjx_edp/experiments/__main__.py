@@ -164,6 +164,11 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--out", default="docs/RESULTS.md")
     g.add_argument("--figures", default="docs/results")
     g.add_argument("--datasets-md", default="docs/datasets.md")
+    g.add_argument(
+        "--readme",
+        default="README.md",
+        help="rewrite the long-runs table between its markers in this file (where it has them)",
+    )
     g.add_argument("--trajectories", nargs="+", default=[], metavar="RUN_DIR")
     g.add_argument("--trajectory-episodes", type=int, default=10)
     return p
@@ -275,6 +280,14 @@ def cmd_report(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(f"wrote {out}")
+    readme = Path(args.readme)
+    if readme.is_file():
+        new = report.with_readme_table(
+            readme.read_text(), report.readme_long_table(long, behaviour)
+        )
+        if new is not None and new != readme.read_text():
+            readme.write_text(new)
+            print(f"wrote {readme} (its long-runs table)")
     return 0
 
 

@@ -921,41 +921,129 @@ def _second_half_slopes(s: dict | None) -> list[float] | None:
     return [float(np.polyfit(steps[half] / 1e5, c, 1)[0]) for c in curve[half].T]
 
 
-def long_paired_averages(long: Summaries) -> list[str]:
-    """Each table's first algorithm against each other one on only the datasets both have: the
-    averages above are over different datasets per row, so they do not compare rows."""
+README_BEGIN = "<!-- long-runs table: written by `python -m mjx_edp.experiments report` -->"
+README_END = "<!-- end of the long-runs table -->"
+
+
+def readme_long_table(long: Summaries, behaviour: dict[str, float]) -> list[str]:
+    """The README's table of the long runs: per dataset with a long cell, each algorithm's RAT
+    (mean ± std over seeds; EAS-50 for the diffusion policies), the first one (EDP) also with one
+    sample, and the paper's RAT on D4RL's files beside."""
     lines = []
-    for table in ("locomotion", "antmaze"):
+    for table, datasets in (("locomotion", LOCOMOTION_DATASETS), ("antmaze", ANTMAZE_DATASETS)):
+        first, *others = LONG_ALGOS[table]
+        rows = [d for d in datasets if any(_get(long, table, d, a) for a in LONG_ALGOS[table])]
+        if not rows:
+            continue
+        cited = [a for a in LONG_ALGOS[table] if paper.table5(datasets[0], a)]
+        steps = max(s["steps"] for s in _own(long, table))
+        lines += [
+            *([""] if lines else []),
+            f"| {table}, RAT at {steps:,} steps | behaviour data | {ALGO_LABELS[first]} | "
+            f"{ALGO_LABELS[first]}, 1 sample | "
+            + " | ".join(ALGO_LABELS[a] for a in others)
+            + f" | {paper.D4RL_LABEL}: "
+            + " / ".join(ALGO_LABELS[a] for a in cited)
+            + " |",
+            "|---|" + "---:|" * (len(others) + 4),
+        ]
+        for d in rows:
+            cells = {a: _get(long, table, d, a) for a in LONG_ALGOS[table]}
+            lines.append(
+                f"| {d} | {_num(behaviour.get(d))} | {ms((cells[first] or {}).get('rat'))} | "
+                f"{_one(cells[first], 'rat')} | "
+                + " | ".join(ms((cells[a] or {}).get("rat")) for a in others)
+                + " | "
+                + " / ".join(_num((paper.table5(d, a) or (None,))[0]) for a in cited)
+                + " |"
+            )
+    pairs = long_pairs(long)
+    if pairs:
+        lines.append("")
+    for p in pairs:
+        lines.append(
+            f"- {p.table}, on the {len(p.datasets)} datasets with both: {ALGO_LABELS[p.first]} "
+            f"against {ALGO_LABELS[p.other]}, mean RAT {_against(p.ours)}"
+            + ("" if p.paper is None else f" (the paper: {_against(p.paper)})")
+        )
+    return lines
+
+
+def with_readme_table(readme: str, table: list[str]) -> str | None:
+    """`readme` with the text between its long-runs markers replaced by `table`; None where it
+    has no such markers."""
+    start, end = readme.find(README_BEGIN), readme.find(README_END)
+    if start < 0 or end < start:
+        return None
+    return readme[: start + len(README_BEGIN)] + "\n" + "\n".join(table) + "\n" + readme[end:]
+
+
+@dataclasses.dataclass(frozen=True)
+class Paired:
+    """Two algorithms' mean RAT over only the datasets both have long cells on."""
+
+    table: str
+    first: str
+    other: str
+    datasets: tuple[str, ...]
+    ours: tuple[float, float]
+    paper: tuple[float, float] | None  # where the paper reports both on every one
+
+
+def long_pairs(long: Summaries) -> list[Paired]:
+    """Each table's first algorithm against each other one: the per-algorithm averages are over
+    different datasets per row, so they do not compare rows; these do."""
+    out = []
+    for table, datasets in (("locomotion", LOCOMOTION_DATASETS), ("antmaze", ANTMAZE_DATASETS)):
         first, *others = LONG_ALGOS[table]
         for other in others:
-            pairs = [
+            both = [
                 (d, a, b)
-                for d in (LOCOMOTION_DATASETS if table == "locomotion" else ANTMAZE_DATASETS)
+                for d in datasets
                 if (a := _get(long, table, d, first)) and (b := _get(long, table, d, other))
             ]
-            if not pairs:
+            if not both:
                 continue
-            refs = [(paper.table5(d, first), paper.table5(d, other)) for d, _, _ in pairs]
-            ref = (
-                f"{_num(np.mean([r[0][0] for r in refs]))} against "
-                f"{_num(np.mean([r[1][0] for r in refs]))}"
-                if all(r[0] and r[1] for r in refs)
-                else DASH
+            refs = [(paper.table5(d, first), paper.table5(d, other)) for d, _, _ in both]
+            mean = lambda xs: float(np.mean(xs))  # noqa: E731
+            out.append(
+                Paired(
+                    table,
+                    first,
+                    other,
+                    tuple(d for d, _, _ in both),
+                    (
+                        mean([a["rat"]["mean"] for _, a, _ in both]),
+                        mean([b["rat"]["mean"] for _, _, b in both]),
+                    ),  # fmt: skip
+                    (mean([r[0][0] for r in refs]), mean([r[1][0] for r in refs]))
+                    if all(r[0] and r[1] for r in refs)
+                    else None,
+                )
             )
-            lines.append(
-                f"| {table} | {ALGO_LABELS[first]} against {ALGO_LABELS[other]} | {len(pairs)} "
-                f"| {', '.join(d for d, _, _ in pairs)} | "
-                f"{_num(np.mean([a['rat']['mean'] for _, a, _ in pairs]))} against "
-                f"{_num(np.mean([b['rat']['mean'] for _, _, b in pairs]))} | {ref} |"
-            )
-    if not lines:
+    return out
+
+
+def _against(pair: tuple[float, float] | None) -> str:
+    return DASH if pair is None else f"{_num(pair[0])} against {_num(pair[1])}"
+
+
+def long_paired_averages(long: Summaries) -> list[str]:
+    """`long_pairs` as a table under the per-algorithm averages."""
+    pairs = long_pairs(long)
+    if not pairs:
         return []
     return [
         "The same averages on only the datasets both algorithms have (RAT, EAS-50):",
         "",
         f"| table | algorithms | datasets | which | RAT | RAT ({paper.D4RL_LABEL}) |",
         "|---|---|---:|---|---:|---:|",
-        *lines,
+        *(
+            f"| {p.table} | {ALGO_LABELS[p.first]} against {ALGO_LABELS[p.other]} | "
+            f"{len(p.datasets)} | {', '.join(p.datasets)} | {_against(p.ours)} | "
+            f"{_against(p.paper)} |"
+            for p in pairs
+        ),
     ]
 
 
