@@ -158,6 +158,15 @@ def test_bad_names_fail_with_the_choices(capsys, tmp_path):
     assert "algo.sampling.spacing='log' is not valid" in capsys.readouterr().err
     cells = tables.select("locomotion", ["hopper-medium", "walker2d-medium", "td3bc"])
     assert [c.key for c in cells] == ["hopper-medium__td3bc", "walker2d-medium__td3bc"]
+    # a cell's key names it besides the datasets x algorithms; keys alone are just those cells
+    both = ["halfcheetah-medium__edp_td3", "halfcheetah-medium", "hopper-medium", "td3bc"]
+    assert [c.key for c in tables.select("locomotion", both)] == [
+        "hopper-medium__td3bc", "halfcheetah-medium__edp_td3", "halfcheetah-medium__td3bc"]  # fmt: skip
+    assert tables.select("locomotion", ["hopper-medium__edp_td3"]) == (
+        Cell("locomotion", "hopper-medium", "edp_td3"),
+    )
+    with pytest.raises(PlanError, match="or a cell as DATASET__ALGO"):
+        tables.select("locomotion", ["hopper-medium__nope"])
 
 
 def test_td3bc_eas_option():

@@ -1,7 +1,8 @@
 """`python -m mjx_edp.experiments run TABLE ...`, `... collect` and `... report`.
 
     run TABLE [--steps N] [--seeds 3] [--episodes 100] [--eval-every 10000]
-              [--only DATASET_OR_ALGO ...] [--root runs/experiments] [--metrics results/metrics]
+              [--only DATASET_OR_ALGO_OR_CELL ...] [--root runs/experiments]
+              [--metrics results/metrics]
               [--set KEY=VALUE ...] [--generate] [--generate-backend c|mjx]
               [--time-budget SECONDS [--stop-early] [--eval-reserve SECONDS]]
               [--dry-run] [--no-progress] [--group-datasets | --no-group-datasets]
@@ -11,9 +12,11 @@
               [--max-checkpoint-mb MB]
     report    [--metrics results/metrics] [--long-metrics results/metrics_long]
               [--out docs/RESULTS.md] [--figures docs/results]
-              [--trajectories RUN_DIR ...] [--trajectory-episodes 10]
+              [--trajectories RUN_DIR ...] [--trajectory-episodes 10] [--readme README.md]
 
 TABLE: locomotion | antmaze | table6 | ablations | samplers | all (`mjx_edp.experiments.tables`).
+`--only` keeps the cells of the named datasets and algorithms, and any cell named as
+DATASET__ALGO besides.
 `run` trains / evaluates every cell not yet summarised, one after another, resuming an interrupted
 run; `--dry-run` only prints what it would do, with each training program's wall time scaled
 from a measured program under `--metrics` (`runner.estimate_program`). `--set` overrides any RunConfig key for every
@@ -49,10 +52,12 @@ cannot resume) (`mjx_edp.experiments.detach`). Its exit status is 4 while a run 
 `all` runs every table with each evaluation cell right after its training cell, while that
 run's checkpoints are surely on the machine.
 
-`report --trajectories RUN_DIR` rolls out an ant-maze run's last checkpoint and draws its torso
-paths over the maze; a table cell's run (its summary under `--metrics`) also gets its trajectory
-record written beside the summary (`<cell>.trajectory.npz`, as `run` keeps one for every
-ant-maze cell), which later reports draw from.
+`report` writes docs/RESULTS.md and its figures from the summaries, and the long runs' table
+between its markers in README.md (`--readme`). `report --trajectories RUN_DIR` rolls out an
+ant-maze run's last checkpoint and draws its torso paths over the maze; a table cell's run (its
+summary under `--metrics`) also gets its trajectory record written beside the summary
+(`<cell>.trajectory.npz`, as `run` keeps one for every ant-maze cell), which later reports draw
+from.
 """
 
 from __future__ import annotations
@@ -76,7 +81,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seeds", type=int, default=3)
     r.add_argument("--episodes", type=int, default=100)
     r.add_argument("--eval-every", type=int, default=10_000)
-    r.add_argument("--only", nargs="+", default=[], metavar="DATASET_OR_ALGO")
+    r.add_argument("--only", nargs="+", default=[], metavar="DATASET_OR_ALGO_OR_CELL")
     r.add_argument("--root", default="runs/experiments")
     r.add_argument("--metrics", default="results/metrics")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides")

@@ -210,23 +210,32 @@ def select(table: str, only: list[str] | tuple[str, ...] = ()) -> tuple[Cell, ..
     """The table's cells, narrowed by `only` (dataset and/or algorithm names: a cell is kept when
     its dataset is among the named datasets, if any, and its algorithm among the named ones; an
     algorithm also keeps the evaluation cells made from its checkpoints, so `--only edp_td3` in
-    table `all` brings its C.4 ablations, and `--only td3bc` in table6 TD3+BC + EAS)."""
+    table `all` brings its C.4 ablations, and `--only td3bc` in table6 TD3+BC + EAS). A cell's
+    key, DATASET__ALGO, names that cell besides: `halfcheetah-medium__edp_td3 halfcheetah-medium
+    halfcheetah-medium-replay td3bc` is that cell and TD3+BC on both datasets."""
     cells = cells_of(table)
     datasets = {c.dataset for c in cells}
     algos = {c.algo for c in cells}
-    bad = [o for o in only if o not in datasets and o not in algos]
+    keys = {c.key for c in cells}
+    bad = [o for o in only if o not in datasets and o not in algos and o not in keys]
     if bad:
         raise PlanError(
             f"--only {bad}: not in table {table!r}; datasets: {sorted(datasets, key=_order)}; "
-            f"algorithms: {sorted(algos, key=_order)}"
+            f"algorithms: {sorted(algos, key=_order)}; or a cell as DATASET__ALGO"
         )
+    named = {o for o in only if o in keys}
     want_d = {o for o in only if o in datasets}
     want_a = {o for o in only if o in algos}
+    crossed = bool(want_d or want_a) or not named  # keys alone: just those cells
     return tuple(
         c
         for c in cells
-        if (not want_d or c.dataset in want_d)
-        and (not want_a or c.algo in want_a or c.source_algo in want_a)
+        if c.key in named
+        or (
+            crossed
+            and (not want_d or c.dataset in want_d)
+            and (not want_a or c.algo in want_a or c.source_algo in want_a)
+        )
     )
 
 
