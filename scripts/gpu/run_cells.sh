@@ -2,6 +2,7 @@
 # Run cells of the results tables on one GPU machine within a wall-clock budget.
 #   OUT=/some/dir bash scripts/gpu/run_cells.sh TABLE SECONDS STEPS [ONLY...] [+ ONLY... ...]
 # e.g.  OUT=out bash scripts/gpu/run_cells.sh all 470 100000 walker2d-medium walker2d-medium-replay walker2d-medium-expert edp_td3
+# (ONLY as the runner's --only: datasets, algorithms, and cells named DATASET__ALGO besides)
 # 1. generates the datasets the selected cells need with MuJoCo C physics and the behaviour policy
 #    on the CPU (`--backend c`, JAX_PLATFORMS=cpu: the machine's CPU cores while the GPU idles,
 #    one process per dataset), and logs whether each matches docs/datasets.md's row (generation
