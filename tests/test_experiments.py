@@ -358,8 +358,9 @@ def test_stop_early_waits_for_a_tenth_of_the_run(iql_run, monkeypatch):
 
 def test_dry_run_estimates_each_program_from_a_measured_one(tmp_path):
     """A program's wall time is scaled from the finished program of the same algorithms and
-    protocol (diffusion BC counts as EDP-TD3) with the nearest run count: linearly in steps and
-    in runs above the measured count; a CPU summary or another protocol is no reference."""
+    protocol (diffusion BC counts as EDP-TD3) with the nearest run count, then of the same env:
+    linearly in steps and in runs above the measured count; a CPU summary or another protocol is
+    no reference."""
     long = dict(steps=1_000_000, episodes=10, final_episodes=100, deferred_eval=True)
 
     def measured(d, algo, runs, wall, shared=(), **kw):
@@ -374,6 +375,8 @@ def test_dry_run_estimates_each_program_from_a_measured_one(tmp_path):
         measured("walker2d-medium", "edp_td3", 9, 1260.0, ["walker2d-medium-replay__edp_td3"]),
         measured("halfcheetah-medium-expert", "edp_td3", 6, 900.0, ["x__diffusion_bc"]),
         measured("hopper-medium", "td3bc", 3, 300.0),
+        # later, but another env than the program's first dataset's (hopper): not chosen
+        measured("walker2d-medium", "td3bc", 3, 450.0, written="2026-12-25T00:00:00Z"),
         measured("hopper-medium", "td3bc", 3, 1.0, episodes=100),  # another protocol
         measured("hopper-medium", "td3bc", 3, 2.0) | {"cost": {"backend": "cpu", "wall_s": 2.0}},
     ]

@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 
 from mjx_edp.agents.config import train_steps
+from mjx_edp.data import catalog
 from mjx_edp.data import registry as data_registry
 from mjx_edp.data.errors import DatasetError
 from mjx_edp.eval import batch
@@ -984,7 +985,9 @@ def estimate_program(
     """The wall time of the training program of `members` (compile, training, its evaluations),
     scaled linearly in steps and in runs (more runs in one program cost at most that) from a
     finished program of the same algorithms and evaluation protocol on an accelerator: the one
-    with the nearest run count, the last measured among those. None where nothing compares."""
+    with the nearest run count, then of the same env (its episodes' lengths set the evaluation's
+    cost), then the last measured. Rough: another env or card can be a third off. None where
+    nothing compares."""
     runs = len(members) * s.seeds
     algos = _program_algos(c.algo for c in members)
     steps = train_config(members[0], s).train.steps
@@ -1004,10 +1007,11 @@ def estimate_program(
         ):
             continue
         ref_runs = int(cost.get("runs_in_program") or m["seeds"])
-        fits.append((abs(ref_runs - runs), -_written(m), m, ref_runs))
+        other_env = catalog.dataset_spec(m["dataset"]).env != members[0].env
+        fits.append((abs(ref_runs - runs), other_env, -_written(m), m, ref_runs))
     if not fits:
         return None
-    _, _, m, ref_runs = min(fits, key=lambda f: f[:2])
+    *_, m, ref_runs = min(fits, key=lambda f: f[:3])
     wall = m["cost"]["wall_s"] + m["cost"].get("compile_s", 0.0)
     scale = steps / m["steps"] * max(1.0, runs / ref_runs)
     return Estimate(wall * scale, f"{m['dataset']}__{m['algo']}", ref_runs, m["steps"],
