@@ -957,6 +957,13 @@ def readme_long_table(long: Summaries, behaviour: dict[str, float]) -> list[str]
                 + " / ".join(_num((paper.table5(d, a) or (None,))[0]) for a in cited)
                 + " |"
             )
+    planned = [(t, d, a) for t, cells in LONG_CELLS.items() for a, ds in cells.items() for d in ds]
+    measured = sum(_get(long, t, d, a) is not None for t, d, a in planned)
+    lines += [
+        "",
+        f"{measured} of the {len(planned)} planned cells measured so far; [docs/RESULTS.md](docs/RESULTS.md) lists "
+        "the others with the command that runs them.",
+    ]
     pairs = long_pairs(long)
     if pairs:
         lines.append("")
