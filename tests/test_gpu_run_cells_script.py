@@ -40,6 +40,27 @@ def test_bad_selections_fail_before_anything_runs(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+def test_a_detached_run_is_waited_for_and_says_how_it_ended(tmp_path):
+    """DETACH=1 returns at once; wait_cells.sh returns when the run has ended, with its status
+    (here a bad selection's 2), or 4 while it still runs."""
+    out = tmp_path / "out"
+    env = os.environ | {
+        "OUT": str(out),
+        "DETACH": "1",
+        "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",  # python3 = this venv's
+    }
+    r = subprocess.run(["bash", str(SCRIPT), "locomotion", "10", "200", "hopper-nope"], cwd=ROOT,
+                       env=env, capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0 and "wait_cells.sh" in r.stdout
+    wait = [str(ROOT / "scripts" / "gpu" / "wait_cells.sh"), str(out)]
+    w = subprocess.run(["bash", *wait, "120"], capture_output=True, text=True)
+    assert w.returncode == 2 and "exit 2" in w.stdout
+    assert "hopper-nope" in (out / "run_cells.out").read_text()
+    (out / "done").unlink()  # as while a run goes on
+    w = subprocess.run(["bash", *wait, "0"], capture_output=True, text=True)
+    assert w.returncode == 4 and "still running" in w.stdout
+
+
 @pytest.mark.slow  # 47 s; test_bad_selections_... checks the selections' parsing in the default run
 def test_two_selections_run_side_by_side(tmp_path, monkeypatch):
     data = tmp_path / "data"

@@ -48,14 +48,26 @@
 # --final-episodes 100 --one-sample"); METRICS (env) is where the summaries are (results/metrics);
 # RUNS_ROOT (env) where the run directories are (~/.cache/mjx_edp/runs).
 # STEPS is the one length of every cell of a table: keep it what METRICS holds.
+# DETACH=1 (env) starts the same command in its own process session, its output in
+# $OUT/run_cells.out, and returns at once, for a shell that does not outlive the work; every run
+# ends by writing $OUT/done (its exit status), which scripts/gpu/wait_cells.sh waits for.
 set -u
+OUT=${OUT:-/tmp/results_out}
+mkdir -p "$OUT"
+if [ "${DETACH:-0}" = 1 ]; then
+  rm -f "$OUT/done"
+  DETACH=0 setsid nohup bash "$0" "$@" >"$OUT/run_cells.out" 2>&1 </dev/null &
+  echo "started run_cells.sh (pid $!), output in $OUT/run_cells.out; wait for it with:" \
+    "bash scripts/gpu/wait_cells.sh $OUT SECONDS"
+  exit 0
+fi
+rm -f "$OUT/done"
+trap 'echo $? >"$OUT/done"' EXIT
 TABLE=$1
 BUDGET=$2
 STEPS=$3
 shift 3
 ONLY=("$@")
-OUT=${OUT:-/tmp/results_out}
-mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
 # XLA's persistent compilation cache, kept on the machine between commands: a program of the
 # same structure compiles once (the 8 ablation cells of each EDP-TD3 run of one env are one
