@@ -961,8 +961,8 @@ def readme_long_table(long: Summaries, behaviour: dict[str, float]) -> list[str]
     measured = sum(_get(long, t, d, a) is not None for t, d, a in planned)
     lines += [
         "",
-        f"{measured} of the {len(planned)} planned cells measured so far; [docs/RESULTS.md](docs/RESULTS.md) lists "
-        "the others with the command that runs them.",
+        f"{measured} of the {len(planned)} planned cells measured so far; "
+        "[docs/RESULTS.md](docs/RESULTS.md) lists the others with the command that runs them.",
     ]
     pairs = long_pairs(long)
     if pairs:
@@ -1012,23 +1012,17 @@ def long_pairs(long: Summaries) -> list[Paired]:
             if not both:
                 continue
             refs = [(paper.table5(d, first), paper.table5(d, other)) for d, _, _ in both]
-            mean = lambda xs: float(np.mean(xs))  # noqa: E731
-            out.append(
-                Paired(
-                    table,
-                    first,
-                    other,
-                    tuple(d for d, _, _ in both),
-                    (
-                        mean([a["rat"]["mean"] for _, a, _ in both]),
-                        mean([b["rat"]["mean"] for _, _, b in both]),
-                    ),  # fmt: skip
-                    (mean([r[0][0] for r in refs]), mean([r[1][0] for r in refs]))
-                    if all(r[0] and r[1] for r in refs)
-                    else None,
-                )
-            )
+            ours = (_mean(a["rat"]["mean"] for _, a, _ in both),
+                    _mean(b["rat"]["mean"] for _, _, b in both))  # fmt: skip
+            cited = None
+            if all(r[0] and r[1] for r in refs):
+                cited = (_mean(r[0][0] for r in refs), _mean(r[1][0] for r in refs))
+            out.append(Paired(table, first, other, tuple(d for d, _, _ in both), ours, cited))
     return out
+
+
+def _mean(xs) -> float:
+    return float(np.mean(list(xs)))
 
 
 def _against(pair: tuple[float, float] | None) -> str:
