@@ -25,7 +25,10 @@
 # H100 and an H200 (2026-12-21/22): 120 s alone (ant-maze 6-run programs 108-138 s on an H200,
 # walker2d's 9-run 67 s, a 3-run one 101 s on an H100), 260 s for two runners (197-257 s on an
 # H100), 320 s for three or more (260-315 s with four); 0 without DEFERRED. A group that could not
-# evaluate in time stops early, freeing the GPU for the others.
+# evaluate in time stops early, freeing the GPU for the others. At 1M steps with the long-run
+# protocol (EXTRA below) they took longer (the summaries' cost.deferred_eval, load + run): EDP-TD3
+# with diffusion BC, 6 runs, 169 s (halfcheetah, H100) and 234 s (hopper, H200); EDP-TD3, 9 runs
+# on walker2d, 275 s (H100); TD3+BC 34-142 s for 3 runs, 75 s for 6: set EVAL_RESERVE for those.
 # Measured on one H100 (2026-12-16, 100k steps x 3 seeds, deferred evaluation, warm cache): a
 # TD3+BC row of 3 datasets 1:42 in all (on an H200 with the loop's evaluations: 5:00); an EDP-TD3
 # row of 2 datasets 3:17-3:26, EDP-IQL 2:46; one dataset's 8 ablation cells 1:33 (hopper) - 1:59
