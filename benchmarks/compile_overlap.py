@@ -96,37 +96,34 @@ def main(argv=None):
 
     alone = float(np.median(before + after))
     beside = float(np.median(during))
+    cores = os.cpu_count()
     report = {
         **runinfo.provenance(__file__, argv),
-        "device": f"{dev.device_kind} ({dev.platform}, {os.cpu_count()} cores)",
+        "device": f"{dev.device_kind} ({dev.platform}, {cores} cores)",
         "device_kind": dev.device_kind,
         "platform": dev.platform,
-        "cpu_count": os.cpu_count(),
+        "cpu_count": cores,
         "seeds": args.seeds,
         "chunk": chunk,
         "episodes": args.episodes,
         "train_compile_s": res["compile_s"],
-        "eval_compile_s": box.get("s"),
+        "eval_compile_s": box["s"],
         "steps_per_s_alone": alone,
         "steps_per_s_beside_compile": beside,
         "ratio_beside_over_alone": beside / alone,
         "chunks": {"before": before, "during": during, "after": after},
     }
-    print(
-        f"\ndevice: {dev.device_kind} ({dev.platform}), {os.cpu_count()} CPU cores, jax {jax.__version__}"
-    )
-    print(
-        f"EDP-TD3, {args.seeds} runs in one program, {chunk} updates per chunk (median over chunks)"
-    )
-    print(
-        f"  alone (before and after):        {alone:9.1f} steps/s ({len(before) + len(after)} chunks)"
-    )
-    print(f"  beside the evaluation's compile: {beside:9.1f} steps/s ({len(during)} chunks)")
-    print(f"  ratio beside / alone: {beside / alone:.2f}")
-    print(
-        f"  the evaluation's compile ({args.episodes} episodes, hopper, EAS-50): {box.get('s', float('nan')):.1f} s"
-    )
-    print(f"  the training's compile: {res['compile_s']:.1f} s")
+    lines = [
+        f"device: {dev.device_kind} ({dev.platform}), {cores} CPU cores, jax {jax.__version__}",
+        f"EDP-TD3, {args.seeds} runs in one program, {chunk} updates per chunk (chunk medians)",
+        f"  alone (before and after):        {alone:9.1f} steps/s "
+        f"({len(before) + len(after)} chunks)",
+        f"  beside the evaluation's compile: {beside:9.1f} steps/s ({len(during)} chunks)",
+        f"  ratio beside / alone: {beside / alone:.2f}",
+        f"  the evaluation's compile ({args.episodes} episodes, hopper, EAS-50): {box['s']:.1f} s",
+        f"  the training's compile: {res['compile_s']:.1f} s",
+    ]
+    print("\n" + "\n".join(lines))
     if args.out:
         with open(args.out, "w") as f:
             json.dump(report, f, indent=2)
