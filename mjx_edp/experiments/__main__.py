@@ -26,10 +26,10 @@ the training CLI reads them), recorded in the summaries.
 training run stops right after its next checkpoint, so the same command resumes there; with
 `--stop-early` (run directories on a scratch disk that does not outlive the command) it stops
 as soon as its projected end, from its pace over at least a tenth of its steps, passes the
-budget (a pace measured after the evaluation's compile ahead has ended: beside it the training
-runs slower, `benchmarks/compile_overlap.py`). A stop waits for an evaluation compile in flight
-(`--compile-ahead`). Exit status: 0 all done, 1 some cells not run (missing data, a diverged
-run), 2 a bad argument, 3 stopped by the time budget (run it again).
+budget (a pace measured after the evaluation's compile ahead has ended: beside it a training
+on CPU runs at half its pace, `benchmarks/compile_overlap.py`). A stop waits for an evaluation
+compile in flight (`--compile-ahead`). Exit status: 0 all done, 1 some cells not run (missing
+data, a diverged run), 2 a bad argument, 3 stopped by the time budget (run it again).
 
 `--group-datasets` trains the pending cells of one env and algorithm (the datasets of a row of the
 table) in one compiled program, each in its own run directory (`runner` module doc); on by

@@ -431,8 +431,9 @@ def _budget_hook(
 ):
     """The training loop's per-chunk hook: stops after a checkpoint past `deadline` or, with
     `stop_early`, once the pace projects the end past it. `busy()` says whether other work shares
-    the host now (the evaluation compiling ahead): the pace then is not the run's
-    (benchmarks/compile_overlap.py), so it is measured from the first checkpoint after."""
+    the host now (the evaluation compiling ahead): on CPU the training then runs at half its pace,
+    on an H100 at its own (benchmarks/compile_overlap.py), so the pace is measured from the first
+    checkpoint after."""
     every = cfg.train.checkpoint_every or cfg.eval.every
     first: list[tuple[int, float]] = []  # the first checkpoint seen: after compile and warm-up
 

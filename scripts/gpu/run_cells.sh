@@ -27,8 +27,9 @@
 # H100), 320 s for three or more (260-315 s with four); 0 without DEFERRED. A group that could not
 # evaluate in time stops early, freeing the GPU for the others. At 1M steps with the long-run
 # protocol (EXTRA below) they took longer (the summaries' cost.deferred_eval, load + run): EDP-TD3
-# with diffusion BC, 6 runs, 169 s (halfcheetah, H100) and 234 s (hopper, H200); EDP-TD3, 9 runs
-# on walker2d, 275 s (H100); TD3+BC 34-142 s for 3 runs, 75 s for 6: set EVAL_RESERVE for those.
+# with diffusion BC, 6 runs, 169 s (halfcheetah, H100) and 234 s (hopper, H200); EDP-TD3, 6 runs
+# on hopper, 197 s (H100), 9 runs on walker2d, 275 s (H100); TD3+BC 34-142 s for 3 runs, 75 s
+# for 6: set EVAL_RESERVE for those.
 # Measured on one H100 (2026-12-16, 100k steps x 3 seeds, deferred evaluation, warm cache): a
 # TD3+BC row of 3 datasets 1:42 in all (on an H200 with the loop's evaluations: 5:00); an EDP-TD3
 # row of 2 datasets 3:17-3:26, EDP-IQL 2:46; one dataset's 8 ablation cells 1:33 (hopper) - 1:59
@@ -37,7 +38,10 @@
 # hopper-medium-expert from them 11 s; its EDP-TD3 cell at 100k then trained and evaluated in
 # 2:36 with the evaluation compiled ahead. On one H100's host (2026-12-25): halfcheetah-medium
 # (1M transitions) 112 s, halfcheetah-medium-replay beside it 47 s; TD3+BC on both at 1M steps,
-# one program of 6 runs with its deferred evaluation, 531 s (3,152 it/s).
+# one program of 6 runs with its deferred evaluation, 531 s (3,152 it/s); hopper-medium-replay,
+# -medium and -expert side by side 133 s, hopper-medium-expert from them 13 s; EDP-TD3 on
+# hopper-medium-replay and -medium-expert at 1M steps, one program of 6 runs, 18:47 in all with
+# its deferred evaluation (197 s).
 # EDP-TD3 and diffusion BC cells of one env train in one program (diffusion BC is EDP-TD3 with
 # eta = 0, traced per run), e.g. ... all 480 100000 halfcheetah-medium edp_td3 diffusion_bc.
 # ALSO_GENERATE (env, names): datasets for a later command, generated in the background.
