@@ -26,6 +26,7 @@ from mjx_edp.experiments import paper, report, runner, tables, variants
 from mjx_edp.experiments import summary as sm
 from mjx_edp.experiments.__main__ import main
 from mjx_edp.experiments.tables import Cell, PlanError
+from mjx_edp.run import checkpoint as ck
 from mjx_edp.run.config import ConfigError, parse_override
 from mjx_edp.run.setup import build_agent, eval_sampling
 from mjx_edp.run.sinks import read_metrics
@@ -323,6 +324,24 @@ def test_time_budget_stops_cleanly(iql_run):
                  "--seeds", "2", "--episodes", "4", "--eval-every", "20", "--root", s.root,
                  "--metrics", s.metrics, "--time-budget", "0", "--no-progress",
                  *[a for k, v in TINY for a in ("--set", f"{k}={json.dumps(v)}")]]) == 3  # fmt: skip
+
+
+def test_no_training_starts_in_the_evaluation_reserve(iql_run):
+    """With --deferred-eval, a training cell does not start once only --eval-reserve is left of
+    the budget: it would stop at its first checkpoint, its evaluation never run."""
+    s, cell, *_ = iql_run
+    cfg = runner.train_config(cell, s)
+    before = ck.latest_step(cfg.run_dir)
+    lines: list[str] = []
+    late = dataclasses.replace(
+        s, steps=60, time_budget=600.0, eval_reserve=900.0, deferred_eval=True, compile_ahead=False
+    )
+    out = runner.run((cell,), late, echo=lines.append)
+    assert out.stopped == f"before {cell.key}" and not out.done
+    assert any(
+        "only the evaluation's 900 s of the time budget left; not started" in x for x in lines
+    )
+    assert ck.latest_step(cfg.run_dir) == before
 
 
 def test_stop_early_budget_stops_a_run_that_cannot_finish(iql_run, monkeypatch):

@@ -36,11 +36,12 @@ table) in one compiled program, each in its own run directory (`runner` module d
 default where JAX runs on an accelerator, off on CPU.
 
 `--deferred-eval` trains with checkpoints only and then evaluates all of them in one batched
-program; `--eval-reserve` keeps that many seconds of the time budget for it. The long-run
-protocol: `--episodes 10 --final-episodes 100` evaluates every checkpoint with 10 episodes but
-the last 10 (the ones RAT averages) with 100, and `--one-sample` evaluates each diffusion
-checkpoint once more with one sample (num_candidates=1, no EAS). `--compile-ahead` (on by
-default where JAX has an accelerator) compiles those evaluation programs while the runs train.
+program; `--eval-reserve` keeps that many seconds of the time budget for it (no training
+starts in them). The long-run protocol: `--episodes 10 --final-episodes 100` evaluates every
+checkpoint with 10 episodes but the last 10 (the ones RAT averages) with 100, and `--one-sample`
+evaluates each diffusion checkpoint once more with one sample (num_candidates=1, no EAS).
+`--compile-ahead` (on by default where JAX has an accelerator) compiles those evaluation
+programs while the runs train.
 
 `--detach` starts the run in its own process session and returns at once; `collect` then says
 which detached runs are still going, shows the end of their logs and, with `--out`, packs the

@@ -419,7 +419,8 @@ class RunReport:
 
 
 class _OutOfTime(Exception):
-    """Raised after a checkpoint once the time budget is spent (args: step, why)."""
+    """Raised after a checkpoint once the time budget is spent (args: step, why); step None: the
+    training's share of the budget was spent before it started."""
 
 
 def _budget_hook(
@@ -519,6 +520,10 @@ def run(
         try:
             done, failed = _run_cells(members, s, on_chunk, deadline)
         except _OutOfTime as e:
+            if e.args[0] is None:
+                report.stopped = f"before {cell.key}"
+                echo(f"{head}: {e.args[1]}; not started (run the command again to go on)")
+                break
             report.stopped = f"{', '.join(c.key for c in members)} at step {e.args[0]}"
             echo(
                 f"{head}: {e.args[1]}; stopped after the checkpoint at step {e.args[0]} "
@@ -597,6 +602,13 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
     pending = [
         i for i, cfg in enumerate(cfgs) if (ck.latest_step(cfg.run_dir) or 0) < cfg.train.steps
     ]
+    # the deferred evaluation runs after the training: keep its reserve out of the budget
+    reserve = s.eval_reserve if s.deferred_eval else 0.0
+    train_deadline = None if deadline is None else deadline - reserve
+    if pending and train_deadline is not None and time.perf_counter() > train_deadline:
+        # started now, it would stop at its first checkpoint (its run lost on a scratch disk)
+        why = f"only the evaluation's {reserve:.0f} s of the time budget left" if reserve else ""
+        raise _OutOfTime(None, why or "time budget spent")
     if pending:
         if s.generate:
             options = {"backend": s.generate_backend} if s.generate_backend else {}
@@ -605,9 +617,6 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
         for name in sorted({cells[i].dataset for i in pending}):
             _warn_other_sample(name, s.datasets_md)
         group = [cfgs[i] for i in pending]
-        # the deferred evaluation runs after the training: keep its reserve out of the budget
-        reserve = s.eval_reserve if s.deferred_eval else 0.0
-        train_deadline = None if deadline is None else deadline - reserve
         ahead = None
         if s.deferred_eval and compile_ahead(s):
             ahead = _CompileAhead(cfgs, s.final_episodes, s.one_sample)
