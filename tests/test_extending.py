@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 from typing import Any, ClassVar
 
 import flax.linen as nn
@@ -235,7 +236,7 @@ def expert_dataset(path, episodes: int = 32, seed: int = 0) -> float:
     return float(rew.sum(-1).mean())
 
 
-def test_new_env_and_agent_train_checkpoint_and_evaluate(registered, tmp_path, monkeypatch):
+def test_new_env_and_agent_train_checkpoint_and_evaluate(registered, tmp_path, monkeypatch, caplog):
     data = tmp_path / "point_mass-expert.hdf5"
     expert_return = expert_dataset(data)
     expert_score = float(scores.normalized_score("point_mass", expert_return))
@@ -274,8 +275,11 @@ def test_new_env_and_agent_train_checkpoint_and_evaluate(registered, tmp_path, m
     assert ck.saved_steps(run_dir) == [200, 400]
     run = load_run(run_dir, "all")
     assert run.steps == [200, 400] and (run.obs_dim, run.act_dim) == (4, 2)
-    (result,), timing = evaluate_runs([run], episodes=cfg.eval.episodes)
+    with caplog.at_level(logging.INFO, logger="mjx_edp.eval.batch"):
+        (result,), timing = evaluate_runs([run], episodes=cfg.eval.episodes)
     assert timing["programs"] == 1  # both checkpoints x both seeds in one program
+    # each program says when it ends, and of how many
+    assert "evaluation program 1 of 1: 1 runs, 4 policies x 8 episodes" in caplog.text
     assert result["scores"].shape == (2, 2, 8)  # (checkpoints, seeds, episodes)
     # The training run's own evaluation keys: each checkpoint scores as it did during training.
     np.testing.assert_allclose(

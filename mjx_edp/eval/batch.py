@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,6 +25,8 @@ from mjx_edp.run import checkpoint as ck
 from mjx_edp.run.config import ConfigError, RunConfig
 from mjx_edp.run.setup import RunSpec, agent_identity, build_env
 from mjx_edp.run.state import abstract_state, eval_key
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass
@@ -208,7 +211,10 @@ def evaluate_runs(
         "meshes": [],
         "by_run": [None] * len(runs),
     }
-    for idx, cfg, act, sampling, states, keys, sizes, knobs in _group_programs(runs, seed):
+    # one line per program as it ends: on CPU a program can run for minutes
+    n_programs = len({program_key(r.config) for r in runs})
+    groups = _group_programs(runs, seed)
+    for nth, (idx, cfg, act, sampling, states, keys, sizes, knobs) in enumerate(groups, 1):
         if jax.config.jax_compilation_cache_dir:
             # JAX's in-process tracing caches can make later lowerings of one structure differ
             # (in helper functions' names: ant-maze's did, hopper's not), so the persistent
@@ -225,6 +231,11 @@ def evaluate_runs(
         for k in ("compile_s", "run_s", "env_steps", "programs", "precompiled"):
             timing[k] += t[k]
         timing["meshes"] += t["meshes"]
+        log.info(
+            "evaluation program %d of %d: %d runs, %d policies x %d episodes; compile %.1f s, "
+            "run %.1f s", nth, n_programs, len(idx), int(keys.shape[0]), episodes, t["compile_s"],
+            t["run_s"],
+        )  # fmt: skip
         own = {"compile_s": t["compile_s"], "run_s": t["run_s"], "runs": len(idx)}
         start = 0
         for i, n in zip(idx, sizes, strict=True):
