@@ -339,7 +339,8 @@ def test_no_training_starts_in_the_evaluation_reserve(iql_run):
     out = runner.run((cell,), late, echo=lines.append)
     assert out.stopped == f"before {cell.key}" and not out.done
     assert any(
-        "only the evaluation's 900 s of the time budget left; not started" in x for x in lines
+        "under the evaluation's reserve (900 s) of the time budget left; not started" in x
+        for x in lines
     )
     assert ck.latest_step(cfg.run_dir) == before
 

@@ -607,8 +607,8 @@ def _train_cells(cells: list[Cell], s: Settings, on_chunk, deadline: float | Non
     train_deadline = None if deadline is None else deadline - reserve
     if pending and train_deadline is not None and time.perf_counter() > train_deadline:
         # started now, it would stop at its first checkpoint (its run lost on a scratch disk)
-        why = f"only the evaluation's {reserve:.0f} s of the time budget left" if reserve else ""
-        raise _OutOfTime(None, why or "time budget spent")
+        left = f"under the evaluation's reserve ({reserve:.0f} s) of the time budget left"
+        raise _OutOfTime(None, left if reserve else "time budget spent")
     if pending:
         if s.generate:
             options = {"backend": s.generate_backend} if s.generate_backend else {}
