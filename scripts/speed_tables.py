@@ -448,7 +448,6 @@ def fidelity_table(r) -> list[str]:
     return out
 
 
-# (file name pattern, title, table); `{}` is the device class, cpu or gpu.
 def overlap_table(r) -> list[str]:
     return [
         f"EDP-TD3 training, {r['seeds']} runs in one program, {r['chunk']} updates per chunk, "
@@ -468,6 +467,7 @@ def overlap_table(r) -> list[str]:
     ]
 
 
+# (file name pattern, title, table); `{}` is the device class, cpu or gpu.
 TABLES = (
     ("env_throughput_{}.json", "Env throughput", env_table),
     ("env_throughput_{}_hopper.json", "Env throughput, hopper", env_table),

@@ -288,10 +288,9 @@ def cmd_report(args) -> int:
     print(f"wrote {out}")
     readme = Path(args.readme)
     if readme.is_file():
-        new = report.with_readme_table(
-            readme.read_text(), report.readme_long_table(long, behaviour)
-        )
-        if new is not None and new != readme.read_text():
+        old = readme.read_text()
+        new = report.with_readme_table(old, report.readme_long_table(long, behaviour))
+        if new not in (None, old):
             readme.write_text(new)
             print(f"wrote {readme} (its long-runs table)")
     return 0
