@@ -751,11 +751,16 @@ def test_report_renders_measured_and_missing(table6_run, tmp_path):
     assert "| **average** | — | — | — | 69.7 | 69.2 | 85.5 |" in text
     assert "| locomotion | 2 / 45 | 40 | 2 | 4 | 20 |" in text  # the length in the header
     assert "| EDP-IQL | — | — | 1/9 | 79.9 | 84.7 |" in text
-    # The CLI writes the report and the learning curves, paths relative to the report.
+    # The CLI writes the report and the learning curves, paths relative to the report, and the
+    # long-runs table into the README of that tree only, never the project's own.
     out = tmp_path / "docs" / "RESULTS.md"
+    ours = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    (tmp_path / "README.md").write_text(f"{report.README_BEGIN}\nold\n{report.README_END}\n")
     rc = main(["report", "--metrics", s.metrics, "--out", str(out), "--figures",
                str(tmp_path / "docs" / "results"), "--datasets-md", str(tmp_path / "none.md")])  # fmt: skip
     assert rc == 0 and (tmp_path / "docs/results/learning_curves_locomotion.png").is_file()
+    assert "\nold\n" not in (tmp_path / "README.md").read_text()
+    assert (Path(__file__).resolve().parents[1] / "README.md").read_text() == ours
     written = out.read_text()
     assert "![locomotion](results/learning_curves_locomotion.png)" in written
     assert not (tmp_path / "docs/results/learning_curves_antmaze.png").exists()

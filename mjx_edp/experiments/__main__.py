@@ -54,11 +54,11 @@ cannot resume) (`mjx_edp.experiments.detach`). Its exit status is 4 while a run 
 run's checkpoints are surely on the machine.
 
 `report` writes docs/RESULTS.md and its figures from the summaries, and the long runs' table
-between its markers in README.md (`--readme`). `report --trajectories RUN_DIR` rolls out an
-ant-maze run's last checkpoint and draws its torso paths over the maze; a table cell's run (its
-summary under `--metrics`) also gets its trajectory record written beside the summary
-(`<cell>.trajectory.npz`, as `run` keeps one for every ant-maze cell), which later reports draw
-from.
+between its markers in the README.md of the same tree (`--readme`). `report --trajectories
+RUN_DIR` rolls out an ant-maze run's last checkpoint and draws its torso paths over the maze; a
+table cell's run (its summary under `--metrics`) also gets its trajectory record written beside
+the summary (`<cell>.trajectory.npz`, as `run` keeps one for every ant-maze cell), which later
+reports draw from.
 """
 
 from __future__ import annotations
@@ -172,8 +172,9 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--datasets-md", default="docs/datasets.md")
     g.add_argument(
         "--readme",
-        default="README.md",
-        help="rewrite the long-runs table between its markers in this file (where it has them)",
+        default=None,
+        help="rewrite the long-runs table between its markers in this file (where it has them); "
+        "default: the README.md of the tree --out is in (README.md for docs/RESULTS.md)",
     )
     g.add_argument("--trajectories", nargs="+", default=[], metavar="RUN_DIR")
     g.add_argument("--trajectory-episodes", type=int, default=10)
@@ -286,7 +287,8 @@ def cmd_report(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(f"wrote {out}")
-    readme = Path(args.readme)
+    # the README beside the report's docs/, so that a report written elsewhere leaves ours alone
+    readme = Path(args.readme) if args.readme else out.resolve().parent.parent / "README.md"
     if readme.is_file():
         old = readme.read_text()
         new = report.with_readme_table(old, report.readme_long_table(long, behaviour))
