@@ -902,8 +902,8 @@ def long_section(
             "",
             "### Samplers on the long runs' policies",
             "",
-            "The samplers table below (same protocol) on the long EDP-TD3 runs' last 10 "
-            f"checkpoints, {each} episodes per seed at each:",
+            "The protocol of *Samplers on the policies* below, on the long EDP-TD3 runs' last "
+            f"10 checkpoints, {each} episodes per seed at each:",
             "",
             *samplers_section(long),
         ]
@@ -1209,7 +1209,14 @@ def render(
         "16.1% of the samples between two narrow modes at 15 evaluations, the other three "
         "0.6-1.3% (`benchmarks/results/sampler_fidelity_cpu.json`).",
         "",
-        *samplers_section(sums, other),
+        *(
+            samplers_section(sums, other)
+            if _own(sums, "samplers") or not (long and _own(long, "samplers"))
+            else [
+                "Measured on the long runs' checkpoints, not on these: *Samplers on the long "
+                "runs' policies*, above."
+            ]
+        ),
         "",
         "## Learning curves",
         "",
