@@ -41,7 +41,9 @@
 # one program of 6 runs with its deferred evaluation, 531 s (3,152 it/s); hopper-medium-replay,
 # -medium and -expert side by side 133 s, hopper-medium-expert from them 13 s; EDP-TD3 on
 # hopper-medium-replay and -medium-expert at 1M steps, one program of 6 runs, 18:47 in all with
-# its deferred evaluation (197 s).
+# its deferred evaluation (197 s). On one H200's host (2026-12-25): hopper-medium-replay, -medium
+# and -expert side by side 79 s; TD3+BC on hopper-medium-replay at 1M steps, 3 runs, 5:43 in all
+# with its deferred evaluation (55 s, load + run), 4,374 it/s.
 # EDP-TD3 and diffusion BC cells of one env train in one program (diffusion BC is EDP-TD3 with
 # eta = 0, traced per run), e.g. ... all 480 100000 halfcheetah-medium edp_td3 diffusion_bc.
 # ALSO_GENERATE (env, names): datasets for a later command, generated in the background.
