@@ -191,6 +191,46 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(dataset, tmp_path):
     assert max(r["step"] for r in read_metrics(tmp_path / "run")) == 20
 
 
+def test_a_checkpoint_is_saved_with_the_next_chunk_already_dispatched(
+    dataset, tmp_path, monkeypatch
+):
+    """The device trains on while the host saves: every save but the last finds one more chunk
+    dispatched than its step has run, and the run still ends with every checkpoint."""
+    from mjx_edp.train import loop
+
+    dispatched, at_save = [0], []
+    compile_chunk = loop._timed_compile
+
+    def counting(jitted, *args):
+        fn, seconds = compile_chunk(jitted, *args)
+
+        def chunk(*a):
+            dispatched[0] += 1
+            return fn(*a)
+
+        return chunk, seconds
+
+    save = ck.Checkpointer.save
+
+    def logged(self, step, state, meta):
+        at_save.append((step, dispatched[0]))
+        save(self, step, state, meta)
+
+    monkeypatch.setattr(loop, "_timed_compile", counting)
+    monkeypatch.setattr(ck.Checkpointer, "save", logged)
+    # deferred: no evaluation program in the loop, so every compiled call counted is a chunk
+    cfg = tiny_config(
+        dataset,
+        tmp_path / "run",
+        train=dict(steps=40, checkpoint_every=10),
+        eval=dict(deferred=True),
+    )
+    run = train(cfg)
+    assert cfg.resolve().train.chunk == 10
+    assert at_save == [(10, 2), (20, 3), (30, 4), (40, 4)]
+    assert ck.Checkpointer(run, read_only=True).steps() == [10, 20, 30, 40]
+
+
 def test_new_runs_get_new_directories(dataset, tmp_path):
     from mjx_edp.run import rundir
 

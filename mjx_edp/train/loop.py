@@ -238,9 +238,14 @@ def train_program(
         if step == 0 and cfg.eval.at_start and not deferred and not records[0].history_steps:
             for r, m in zip(records, run_eval(0), strict=True):
                 r.write(0, m)
-        while step < cfg.train.steps:
-            t = time.perf_counter()
-            new_ts, metrics = chunk_fn(ts, data)
+        # The next chunk is dispatched before the host saves a checkpoint, so the device trains
+        # while orbax copies and writes the state (the chunk does not donate its input, which
+        # stays valid). The divergence check, any evaluation and the members' slices of the
+        # state (device work, which would otherwise queue behind the chunk) come before it.
+        t = time.perf_counter()
+        pending = chunk_fn(ts, data) if step < cfg.train.steps else None
+        while pending is not None:
+            new_ts, metrics = pending
             metrics = jax.device_get(metrics)
             dt = time.perf_counter() - t
             if not bool(metrics.pop("finite")):
@@ -262,9 +267,13 @@ def train_program(
                 last_score = np.mean([row["eval/normalized_score"] for row in rows])
             for r, row in zip(records, rows, strict=True):
                 r.write(step, row)
-            if step % ckpt_every == 0 or step == cfg.train.steps:
-                for d, r in enumerate(records):
-                    r.save(step, layout.member_state(ts, d), obs_dim, act_dim)
+            due = step % ckpt_every == 0 or step == cfg.train.steps
+            states = [layout.member_state(ts, d) for d in range(len(records))] if due else []
+            t = time.perf_counter()
+            pending = chunk_fn(ts, data) if step < cfg.train.steps else None
+            if due:
+                for r, state in zip(records, states, strict=True):
+                    r.save(step, state, obs_dim, act_dim)
                 for r in records:
                     r.progress(step, time.perf_counter() - t0)
             if bar is not None:
