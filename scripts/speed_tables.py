@@ -467,6 +467,26 @@ def overlap_table(r) -> list[str]:
     ]
 
 
+def checkpoint_overlap_table(r) -> list[str]:
+    return [
+        f"EDP-TD3 training, {r['seeds']} runs in one program, {r['chunk']} updates per chunk, "
+        f"through the training loop, saving a checkpoint ({r['checkpoint_mb']:.1f} MB) after "
+        "every chunk and saving none; the loop dispatches the next chunk before it saves; "
+        f"medians over chunks ({r['repeats']} trainings of each, alternated):",
+        "",
+        "| per chunk | seconds |",
+        "|---|---:|",
+        f"| a chunk, no save | {r['chunk_s_without_save']:.3f} |",
+        f"| a chunk and a save (measured) | {r['chunk_s_with_save']:.3f} |",
+        f"| a chunk, then a save alone ({r['save_s_alone']:.3f} s): a loop that saves before "
+        f"dispatching | {r['chunk_s_serial_equivalent']:.3f} |",
+        "",
+        f"Ratio measured / save-then-dispatch: **{r['ratio_measured_over_serial']:.2f}x** "
+        f"({100 * r['share_of_save_hidden']:.0f}% of a save's time hidden); the training's "
+        f"compile {r['train_compile_s']:.1f} s.",
+    ]
+
+
 # (file name pattern, title, table); `{}` is the device class, cpu or gpu.
 TABLES = (
     ("env_throughput_{}.json", "Env throughput", env_table),
@@ -496,6 +516,11 @@ TABLES = (
     ("scaling_{}.json", "Scaling over devices", scaling_table),
     ("sampler_fidelity_{}.json", "Diffusion samplers against exact scores", fidelity_table),
     ("compile_overlap_{}.json", "Training beside a compile", overlap_table),
+    (
+        "checkpoint_overlap_{}.json",
+        "Training beside its checkpoint saves",
+        checkpoint_overlap_table,
+    ),
 )
 
 KINDS = (("cpu", "CPU"), ("gpu", "One GPU"))
@@ -534,6 +559,9 @@ What each benchmark measures (a script in `benchmarks/`, `--help` for its option
   is known in closed form, at 5 to 50 network evaluations.
 - `compile_overlap.py`: a training's pace while the evaluation's program compiles beside it, as
   `--compile-ahead` does, against its pace alone.
+- `checkpoint_overlap.py`: the training loop's time per chunk with a checkpoint saved after every
+  chunk and with none, against a loop that saved before dispatching the next chunk (a chunk's
+  time plus a save's alone, both measured in the same run).
 
 How to read the tables: each ratio compares two ways measured side by side in one run of one
 benchmark on one machine (in one process, or in processes the benchmark starts one after the
