@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import tempfile
 import time
@@ -144,13 +143,10 @@ def main(argv=None):
     save_alone = float(np.median(seconds_alone))
     serial = without + save_alone  # a loop that saves, then dispatches the next chunk
     hidden = 1.0 - (with_save - without) / save_alone
-    cores = os.cpu_count()
+    device, device_line = runinfo.benchmark_device()
     report = {
         **runinfo.provenance(__file__, argv),
-        "device": f"{dev.device_kind} ({dev.platform}, {cores} cores)",
-        "device_kind": dev.device_kind,
-        "platform": dev.platform,
-        "cpu_count": cores,
+        **device,
         "seeds": args.seeds,
         "chunk": chunk,
         "chunks": args.chunks,
@@ -168,7 +164,7 @@ def main(argv=None):
         "per_save_s": {"alone": seconds_alone, "beside_training": saves_every},
     }
     lines = [
-        f"device: {dev.device_kind} ({dev.platform}), {cores} CPU cores, jax {jax.__version__}",
+        device_line,
         f"EDP-TD3, {args.seeds} runs in one program, {chunk} updates per chunk; "
         f"checkpoint {size / 2**20:.1f} MB; medians over {len(every)} and {len(none)} chunks",
         f"  a chunk and a save:  {with_save:.3f} s",
@@ -179,10 +175,7 @@ def main(argv=None):
         f"{with_save / serial:.2f}, {100 * hidden:.0f}% of a save's time hidden",
         f"  the training's compile: {compile_s:.1f} s",
     ]
-    print("\n" + "\n".join(lines))
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(report, f, indent=2)
+    runinfo.finish_benchmark(lines, report, args.out)
 
 
 if __name__ == "__main__":

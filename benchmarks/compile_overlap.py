@@ -15,7 +15,6 @@ reported apart.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import threading
@@ -96,13 +95,10 @@ def main(argv=None):
 
     alone = float(np.median(before + after))
     beside = float(np.median(during))
-    cores = os.cpu_count()
+    device, device_line = runinfo.benchmark_device()
     report = {
         **runinfo.provenance(__file__, argv),
-        "device": f"{dev.device_kind} ({dev.platform}, {cores} cores)",
-        "device_kind": dev.device_kind,
-        "platform": dev.platform,
-        "cpu_count": cores,
+        **device,
         "seeds": args.seeds,
         "chunk": chunk,
         "episodes": args.episodes,
@@ -114,7 +110,7 @@ def main(argv=None):
         "chunks": {"before": before, "during": during, "after": after},
     }
     lines = [
-        f"device: {dev.device_kind} ({dev.platform}), {cores} CPU cores, jax {jax.__version__}",
+        device_line,
         f"EDP-TD3, {args.seeds} runs in one program, {chunk} updates per chunk (chunk medians)",
         f"  alone (before and after):        {alone:9.1f} steps/s "
         f"({len(before) + len(after)} chunks)",
@@ -123,10 +119,7 @@ def main(argv=None):
         f"  the evaluation's compile ({args.episodes} episodes, hopper, EAS-50): {box['s']:.1f} s",
         f"  the training's compile: {res['compile_s']:.1f} s",
     ]
-    print("\n" + "\n".join(lines))
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(report, f, indent=2)
+    runinfo.finish_benchmark(lines, report, args.out)
 
 
 if __name__ == "__main__":

@@ -57,6 +57,32 @@ def provenance(script: str, argv: list[str] | None = None) -> dict:
     return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
 
 
+def benchmark_device() -> tuple[dict, str]:
+    """The device keys of a benchmark's JSON (`scripts/speed_tables.py` names the device from
+    them), and the line its printout starts with."""
+    dev, cores = jax.devices()[0], os.cpu_count()
+    keys = {
+        "device": f"{dev.device_kind} ({dev.platform}, {cores} cores)",
+        "device_kind": dev.device_kind,
+        "platform": dev.platform,
+        "cpu_count": cores,
+    }
+    return (
+        keys,
+        f"device: {dev.device_kind} ({dev.platform}), {cores} CPU cores, jax {jax.__version__}",
+    )
+
+
+def finish_benchmark(lines: list[str], report: dict, out: str | None) -> None:
+    """Print a benchmark's lines; write its JSON to `out` where given."""
+    import json
+
+    print("\n" + "\n".join(lines))
+    if out:
+        with open(out, "w") as f:
+            json.dump(report, f, indent=2)
+
+
 def versions() -> dict:
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
     for p in PACKAGES:
