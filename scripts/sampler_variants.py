@@ -33,6 +33,7 @@ import numpy as np
 
 from mjx_edp.eval import __main__ as eval_cli
 from mjx_edp.eval import batch
+from mjx_edp.run import runinfo
 from mjx_edp.run.checkpoint import CheckpointError
 from mjx_edp.run.config import ConfigError
 
@@ -102,6 +103,7 @@ def main(argv=None) -> int:
         print(f"| {run} | {step} | {vals} |")
     if args.out:
         doc = {
+            **runinfo.provenance(__file__, argv),
             "backend": backend,
             "device": jax.devices()[0].device_kind,
             "episodes_per_seed": episodes,

@@ -47,11 +47,12 @@ def git_revision() -> dict:
 
 
 def provenance(script: str, argv: list[str] | None = None) -> dict:
-    """When and by which command a benchmark's result was measured, the first keys of its JSON:
-    `python benchmarks/<script> ARGS`, with XLA_FLAGS where set (they change the programs:
-    command buffers, deterministic ops)."""
+    """When and by which command a benchmark's (or a diagnostic script's) result was measured,
+    the first keys of its JSON: `python benchmarks/<script> ARGS`, with XLA_FLAGS where set (they
+    change the programs: command buffers, deterministic ops)."""
     args = sys.argv[1:] if argv is None else list(argv)
-    cmd = shlex.join(["python", f"benchmarks/{os.path.basename(script)}", *args])
+    where = Path(script).resolve().parent.name  # benchmarks or scripts
+    cmd = shlex.join(["python", f"{where}/{os.path.basename(script)}", *args])
     if os.environ.get("XLA_FLAGS"):
         cmd = f"XLA_FLAGS={shlex.quote(os.environ['XLA_FLAGS'])} {cmd}"
     return {"date": time.strftime("%Y-%m-%d"), "command": cmd}
