@@ -48,8 +48,8 @@ def git_revision() -> dict:
 
 def provenance(script: str, argv: list[str] | None = None) -> dict:
     """When and by which command a benchmark's (or a diagnostic script's) result was measured,
-    the first keys of its JSON: `python benchmarks/<script> ARGS`, with XLA_FLAGS where set (they
-    change the programs: command buffers, deterministic ops)."""
+    the first keys of its JSON: `python benchmarks/<script> ARGS` (`scripts/` for those), with
+    XLA_FLAGS where set (they change the programs: command buffers, deterministic ops)."""
     args = sys.argv[1:] if argv is None else list(argv)
     where = Path(script).resolve().parent.name  # benchmarks or scripts
     cmd = shlex.join(["python", f"{where}/{os.path.basename(script)}", *args])
