@@ -4,6 +4,7 @@ device, and compile time apart from run time; plus the learning-curve plot."""
 from __future__ import annotations
 
 import importlib.metadata
+import json
 import os
 import platform
 import shlex
@@ -76,8 +77,6 @@ def benchmark_device() -> tuple[dict, str]:
 
 def finish_benchmark(lines: list[str], report: dict, out: str | None) -> None:
     """Print a benchmark's lines; write its JSON to `out` where given."""
-    import json
-
     print("\n" + "\n".join(lines))
     if out:
         with open(out, "w") as f:
