@@ -4,8 +4,8 @@ training loop hides.
     python benchmarks/checkpoint_overlap.py [--seeds 3] [--chunk N] [--chunks 20] [--repeats 2]
         [--out results.json]
 
-`mjx_edp.train.loop` dispatches the next compiled chunk before it saves a checkpoint, so the
-device trains while orbax copies the state to the host and writes it. This measures what that
+`mjx_edp.train.loop` copies the state to the host, dispatches the next compiled chunk, then
+saves the checkpoint, so the device trains while orbax writes it. This measures what that
 hides. EDP-TD3 (hopper shapes, the default networks, batch 256, `--seeds` runs vmapped, deferred
 evaluation: nothing else in the loop) trains `--chunks` chunks twice in one process through the
 real loop: once saving after every chunk, once saving only at the end. Then the same state is

@@ -239,9 +239,9 @@ def train_program(
             for r, m in zip(records, run_eval(0), strict=True):
                 r.write(0, m)
         # The next chunk is dispatched before the host saves a checkpoint, so the device trains
-        # while orbax copies and writes the state (the chunk does not donate its input, which
-        # stays valid). The divergence check, any evaluation and the members' slices of the
-        # state (device work, which would otherwise queue behind the chunk) come before it.
+        # while orbax writes the state. The divergence check, any evaluation and the copy of the
+        # members' states to the host come before it: on a GPU, orbax's own device-to-host copy
+        # made after the dispatch waited for the chunk (`benchmarks/checkpoint_overlap.py`).
         t = time.perf_counter()
         pending = chunk_fn(ts, data) if step < cfg.train.steps else None
         while pending is not None:
@@ -268,7 +268,11 @@ def train_program(
             for r, row in zip(records, rows, strict=True):
                 r.write(step, row)
             due = step % ckpt_every == 0 or step == cfg.train.steps
-            states = [layout.member_state(ts, d) for d in range(len(records))] if due else []
+            states = (
+                jax.device_get([layout.member_state(ts, d) for d in range(len(records))])
+                if due
+                else []
+            )
             t = time.perf_counter()
             pending = chunk_fn(ts, data) if step < cfg.train.steps else None
             if due:
