@@ -314,3 +314,47 @@ def test_report_shows_the_long_runs(long_run, tmp_path):
     )
     section = text[text.index("## Long runs") : text.index("## Protocol")]
     assert "![trajectories_antmaze-umaze_long](r/trajectories_antmaze-umaze_long.png)" in section
+
+
+def test_report_sets_a_run_trained_with_another_critic_sampler_beside_the_long_run():
+    from mjx_edp.experiments import report
+
+    paper_s = {"method": "dpm_solver", "order": 3, "spacing": "time_uniform"}
+    pp3s = {"method": "dpm_solver_pp_3s", "order": 3, "spacing": "time_quadratic"}
+
+    def cell(rat: float, critic: dict, sets: dict) -> dict:
+        stat = {"mean": rat, "std": 1.0, "per_seed": []}
+        return {
+            "dataset": "hopper-medium-expert", "algo": "edp_td3", "steps": 1000, "episodes": 2, "seeds": 3,
+            "eval_every": 100,
+            "final_episodes": 5, "rat": stat, "oms": stat, "one_sample": {"rat": stat, "oms": stat},
+            "agent": {"sampling": critic}, "sampling": paper_s, "config": {"algo": {"sampling": sets}},
+            "cost": {"device_kind": "cpu", "wall_s": 60.0, "train_iterations_per_s": 10.0},
+        }  # fmt: skip
+
+    key = "hopper-medium-expert__edp_td3"
+    long = {"locomotion": {key: cell(50.0, paper_s, {})}}
+    sets = {"method": "dpm_solver_pp_3s", "spacing": "time_quadratic"}
+    critic = {"locomotion": {key: cell(60.0, pp3s, sets)}}
+    assert report.critic_sampler_section(long, {}) == []
+    text = report.render({}, {}, long=long, critic=critic)
+    section = text[text.index("### Training with another sampler") : text.index("## Protocol")]
+    assert (
+        "--set algo.sampling.method=dpm_solver_pp_3s --set algo.sampling.spacing=time_quadratic`"
+        in section
+    )
+    rows = [x for x in section.splitlines() if x.startswith("| hopper-medium-expert |")]
+    assert [r.split(" | ")[1] for r in rows] == [
+        "DPM-Solver-3, time-uniform (the paper's)", "DPM-Solver++ 3S, time-quadratic"
+    ]  # fmt: skip
+    assert [r.split(" | ")[4] for r in rows] == ["50.0 ± 1.0", "60.0 ± 1.0"]
+    assert "re-evaluated with each sampler" not in section
+    # both runs' checkpoints re-evaluated with the samplers: one more table, a column pair per run
+    name = tables.sampler_name("pp3s_time_quadratic", 1)
+    stat = {"mean": 55.5, "std": 0.5, "per_seed": []}
+    critic["samplers"] = {f"hopper-medium-expert__{name}": {"rat": stat, "episodes": 10}}
+    text = report.render({}, {}, long=long, critic=critic)
+    section = text[text.index("### Training with another sampler") : text.index("## Protocol")]
+    assert "(10 episodes per seed at each" in section
+    row = next(x for x in section.splitlines() if x.startswith("| DPM-Solver++ 3S"))
+    assert row.split(" | ")[1:] == ["—", "—", "—", "55.5 ± 0.5 |"]

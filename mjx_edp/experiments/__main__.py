@@ -11,6 +11,7 @@
               [--wait SECONDS] [--lines 15] [--checkpoints] [--eval-checkpoints]
               [--max-checkpoint-mb MB]
     report    [--metrics results/metrics] [--long-metrics results/metrics_long]
+              [--critic-sampler-metrics results/metrics_long_critic_sampler]
               [--out docs/RESULTS.md] [--figures docs/results]
               [--trajectories RUN_DIR ...] [--trajectory-episodes 10] [--readme README.md]
 
@@ -167,6 +168,12 @@ def _parser() -> argparse.ArgumentParser:
     g = sub.add_parser("report", help="write docs/RESULTS.md from the summaries")
     g.add_argument("--metrics", default="results/metrics")
     g.add_argument("--long-metrics", default="results/metrics_long", metavar="DIR")
+    g.add_argument(
+        "--critic-sampler-metrics",
+        default="results/metrics_long_critic_sampler",
+        metavar="DIR",
+        help="long EDP-TD3 cells trained with another sampler for the critic's a'",
+    )
     g.add_argument("--out", default="docs/RESULTS.md")
     g.add_argument("--figures", default="docs/results")
     g.add_argument("--datasets-md", default="docs/datasets.md")
@@ -283,7 +290,10 @@ def cmd_report(args) -> int:
     documented = report.documented_datasets(args.datasets_md)
     long = report.load_summaries(args.long_metrics)
     long_curves = curves(long, figures.LONG_SUFFIX)
-    text = report.render(sums, behaviour, made, trajs, documented, long, long_curves, long_trajs)
+    critic = report.load_summaries(args.critic_sampler_metrics)
+    text = report.render(
+        sums, behaviour, made, trajs, documented, long, long_curves, long_trajs, critic
+    )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(f"wrote {out}")

@@ -815,11 +815,103 @@ def _long_cells(long: Summaries):
                     yield d, a, s
 
 
+# EDP-TD3 cells trained with another sampler for the critic's target action a' (`algo.sampling.*`),
+# at the long runs' length and protocol: `--critic-sampler-metrics`.
+CRITIC_SAMPLER_METRICS = "results/metrics_long_critic_sampler"
+
+
+def sampler_label(sampling: dict) -> str:
+    """The label of the `POLICY_SAMPLERS` entry these sampler settings are, else method, spacing."""
+    for name, settings in POLICY_SAMPLERS.items():
+        if all(sampling.get(k) == v for k, v in settings):
+            return SAMPLER_LABELS[name]
+    return f"{sampling.get('method')}, {sampling.get('spacing')}"
+
+
+def critic_sampler_section(long: Summaries, critic: Summaries) -> list[str]:
+    """EDP-TD3 trained with another sampler for the critic's a', against the long run trained
+    with the paper's: the long table's columns, then, where both runs' last checkpoints were
+    re-evaluated with every sampler of *Samplers on the policies*, those RATs side by side."""
+    cells = {s["dataset"]: s for s in _own(critic, "locomotion") if s["algo"] == "edp_td3"}
+    if not cells:
+        return []
+    first = next(iter(cells.values()))
+    sets = " ".join(
+        f"--set algo.sampling.{k}={v}"
+        for k, v in first["config"]["algo"].get("sampling", {}).items()
+    )
+    lines = [
+        "EDP-TD3 trained with another sampler for the critic's target action a' (drawn from "
+        "the target policy at s' for y = r + gamma min(Q1', Q2')(s', a')), at 15 network "
+        "evaluations as the paper's, with the long table's length and protocol, beside the long "
+        "run that trained with the paper's sampler: `python -m mjx_edp.experiments run "
+        f"locomotion --only {', '.join(f'{d}__edp_td3' for d in cells)} "
+        f"--steps {first['steps']} --episodes {first['episodes']} --final-episodes "
+        f"{first.get('final_episodes', first['episodes'])} --one-sample --deferred-eval "
+        f"--root runs/long_critic --metrics {CRITIC_SAMPLER_METRICS} {sets}`.",
+        "",
+        "| dataset | critic's a' sampler | evaluation sampler | steps | RAT (EAS-50) | "
+        "OMS (EAS-50) | RAT (1 sample) | OMS (1 sample) | device | wall | train it/s |",
+        "|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|",
+    ]
+    for d in LOCOMOTION_DATASETS:
+        if d not in cells:
+            continue
+        for s in (_get(long, "locomotion", d, "edp_td3"), cells[d]):
+            if s is None:
+                continue
+            rate = s["cost"].get("train_iterations_per_s")
+            lines.append(
+                f"| {d} | {sampler_label(s['agent']['sampling'])} | "
+                f"{sampler_label(s['sampling'])} | {s['steps']:,} | {ms(s['rat'])} | "
+                f"{ms(s['oms'])} | {_one(s, 'rat')} | {_one(s, 'oms')} | "
+                f"{s['cost'].get('device_kind')} | {_minutes(s)} | "
+                f"{_num(rate) if rate else DASH} |"
+            )
+    cols = [(name, n) for name in POLICY_SAMPLERS for n in SAMPLER_CANDIDATES]
+    for d, cell in cells.items():
+        if not any(_get(critic, "samplers", d, sampler_name(*c)) for c in cols):
+            continue
+        base = _get(long, "locomotion", d, "edp_td3")
+        trained = [
+            (sampler_label(s["agent"]["sampling"]), sums)
+            for s, sums in ((base, long), (cell, critic))
+            if s is not None
+        ]
+        episodes = sorted(
+            {x["episodes"] for _, sums in trained for c in cols
+             if (x := _get(sums, "samplers", d, sampler_name(*c)))}
+        )  # fmt: skip
+        head = " | ".join(
+            f"trained with {label}: {_candidates_label(n)}"
+            for label, _ in trained
+            for n in SAMPLER_CANDIDATES
+        )
+        lines += [
+            "",
+            f"{d}: RAT over each run's last 10 checkpoints re-evaluated with each sampler "
+            f"({' or '.join(map(str, episodes))} episodes per seed at each, as in *Samplers on "
+            "the long runs' policies*):",
+            "",
+            f"| evaluation sampler | {head} |",
+            "|---|" + "---:|" * (len(trained) * len(SAMPLER_CANDIDATES)),
+        ]
+        for name in POLICY_SAMPLERS:
+            row = [
+                ms((x := _get(sums, "samplers", d, sampler_name(name, n))) and x["rat"])
+                for _, sums in trained
+                for n in SAMPLER_CANDIDATES
+            ]
+            lines.append(f"| {SAMPLER_LABELS[name]} | " + " | ".join(row) + " |")
+    return lines
+
+
 def long_section(
     long: Summaries,
     behaviour: dict[str, float],
     figures: dict[str, str],
     trajectories: Sequence[str] = (),
+    critic: Summaries | None = None,
 ) -> list[str]:
     """The long runs' table: per dataset the behaviour data's score, then RAT and OMS with EAS-50
     and with one sample (mean ± std over seeds), the paper's D4RL numbers, and each cell's cost;
@@ -907,6 +999,8 @@ def long_section(
             "",
             *samplers_section(long),
         ]
+    if section := critic_sampler_section(long, critic or {}):
+        lines += ["", "### Training with another sampler for the critic's a'", "", *section]
     return lines + ["", *long_todo(long)]
 
 
@@ -1126,6 +1220,7 @@ def render(
     long: Summaries | None = None,
     long_figures: dict[str, str] | None = None,
     long_trajectories: list[str] | None = None,
+    critic: Summaries | None = None,
 ) -> str:
     figures = figures or {}
     other = other_sample_cells(sums, documented or {})
@@ -1157,7 +1252,9 @@ def render(
         "",
         "## Long runs",
         "",
-        *long_section(long or {}, behaviour, long_figures or {}, long_trajectories or []),
+        *long_section(
+            long or {}, behaviour, long_figures or {}, long_trajectories or [], critic or {}
+        ),
         "",
         "## Protocol",
         "",
