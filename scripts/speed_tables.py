@@ -471,7 +471,8 @@ def checkpoint_overlap_table(r) -> list[str]:
     return [
         f"EDP-TD3 training, {r['seeds']} runs in one program, {r['chunk']} updates per chunk, "
         f"through the training loop, saving a checkpoint ({r['checkpoint_mb']:.1f} MB) after "
-        "every chunk and saving none; the loop dispatches the next chunk before it saves; "
+        "every chunk and saving none; the loop copies the state to the host and dispatches "
+        "the next chunk before it saves; "
         f"medians over chunks ({r['repeats']} trainings of each, alternated):",
         "",
         "| per chunk | seconds |",
@@ -480,6 +481,7 @@ def checkpoint_overlap_table(r) -> list[str]:
         f"| a chunk and a save (measured) | {r['chunk_s_with_save']:.3f} |",
         f"| a chunk, then a save alone ({r['save_s_alone']:.3f} s): a loop that saves before "
         f"dispatching | {r['chunk_s_serial_equivalent']:.3f} |",
+        f"| a save beside the training (in the loop) | {r['save_s_beside_training']:.3f} |",
         "",
         f"Ratio measured / save-then-dispatch: **{r['ratio_measured_over_serial']:.2f}x** "
         f"({100 * r['share_of_save_hidden']:.0f}% of a save's time hidden); the training's "

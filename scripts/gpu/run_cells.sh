@@ -43,7 +43,10 @@
 # hopper-medium-replay and -medium-expert at 1M steps, one program of 6 runs, 18:47 in all with
 # its deferred evaluation (197 s). On one H200's host (2026-12-25): hopper-medium-replay, -medium
 # and -expert side by side 79 s; TD3+BC on hopper-medium-replay at 1M steps, 3 runs, 5:43 in all
-# with its deferred evaluation (55 s, load + run), 4,374 it/s.
+# with its deferred evaluation (55 s, load + run), 4,374 it/s. On one H200's host (2026-12-25):
+# hopper-medium and -expert side by side, then hopper-medium-expert, 112 s; EDP-TD3 there at 1M
+# steps, 3 runs, 1,729 it/s, 13:15 in all with its deferred evaluation (127 s, load + run): a
+# budget of 900 s with EVAL_RESERVE=220 stopped it at 550k, so give such a cell 1,000 s or more.
 # EDP-TD3 and diffusion BC cells of one env train in one program (diffusion BC is EDP-TD3 with
 # eta = 0, traced per run), e.g. ... all 480 100000 halfcheetah-medium edp_td3 diffusion_bc.
 # ALSO_GENERATE (env, names): datasets for a later command, generated in the background.
