@@ -851,8 +851,9 @@ def critic_sampler_section(long: Summaries, critic: Summaries) -> list[str]:
         f"--root runs/long_critic --metrics {CRITIC_SAMPLER_METRICS} {sets}`.",
         "",
         "| dataset | critic's a' sampler | evaluation sampler | steps | RAT (EAS-50) | "
-        "OMS (EAS-50) | RAT (1 sample) | OMS (1 sample) | device | wall | train it/s |",
-        "|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|",
+        "OMS (EAS-50) | RAT (1 sample) | OMS (1 sample) | device | wall | train it/s | "
+        "runs in its program |",
+        "|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|",
     ]
     for d in LOCOMOTION_DATASETS:
         if d not in cells:
@@ -866,7 +867,7 @@ def critic_sampler_section(long: Summaries, critic: Summaries) -> list[str]:
                 f"{sampler_label(s['sampling'])} | {s['steps']:,} | {ms(s['rat'])} | "
                 f"{ms(s['oms'])} | {_one(s, 'rat')} | {_one(s, 'oms')} | "
                 f"{s['cost'].get('device_kind')} | {_minutes(s)} | "
-                f"{_num(rate) if rate else DASH} |"
+                f"{_num(rate) if rate else DASH} | {s['cost'].get('runs_in_program', DASH)} |"
             )
     cols = [(name, n) for name in POLICY_SAMPLERS for n in SAMPLER_CANDIDATES]
     for d, cell in cells.items():
