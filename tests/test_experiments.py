@@ -140,6 +140,8 @@ def test_bad_names_fail_with_the_choices(capsys, tmp_path):
         tables.select("table5x")
     with pytest.raises(PlanError, match="hopper-mediun.*datasets: .*hopper-medium.*edp_td3"):
         tables.select("locomotion", ["hopper-mediun"])
+    with pytest.raises(PlanError, match=r"\(did you mean 'walker2d-medium-replay__td3bc'\?\)"):
+        tables.select("locomotion", ["walker2d-medium-replay__td3_bc"])
     assert main(["run", "nope", "--dry-run"]) == 2
     assert "unknown table 'nope'" in capsys.readouterr().err
     assert main(["run", "antmaze", "--only", "td3bc", "--dry-run"]) == 2  # not in that table

@@ -24,6 +24,7 @@ Tables (`TABLES`):
 from __future__ import annotations
 
 import dataclasses
+import difflib
 from typing import Any
 
 from mjx_edp.data import catalog
@@ -219,8 +220,12 @@ def select(table: str, only: list[str] | tuple[str, ...] = ()) -> tuple[Cell, ..
     keys = {c.key for c in cells}
     bad = [o for o in only if o not in datasets and o not in algos and o not in keys]
     if bad:
+        names = sorted(datasets | algos | keys)
+        close = [m[0] for o in bad if (m := difflib.get_close_matches(o, names, n=1))]
         raise PlanError(
-            f"--only {bad}: not in table {table!r}; datasets: {sorted(datasets, key=_order)}; "
+            f"--only {bad}: not in table {table!r}"
+            + (f" (did you mean {', '.join(map(repr, close))}?)" if close else "")
+            + f"; datasets: {sorted(datasets, key=_order)}; "
             f"algorithms: {sorted(algos, key=_order)}; or a cell as DATASET__ALGO"
         )
     named = {o for o in only if o in keys}
