@@ -319,15 +319,15 @@ def test_report_shows_the_long_runs(long_run, tmp_path):
 def test_report_sets_a_run_trained_with_another_critic_sampler_beside_the_long_run():
     from mjx_edp.experiments import report
 
-    paper_s = {"method": "dpm_solver", "order": 3, "spacing": "time_uniform"}
-    pp3s = {"method": "dpm_solver_pp_3s", "order": 3, "spacing": "time_quadratic"}
+    paper_s = {"method": "dpm_solver", "order": 3, "spacing": "time_uniform", "nfe": 15}
+    pp3s = {"method": "dpm_solver_pp_3s", "order": 3, "spacing": "time_quadratic", "nfe": 15}
 
     def cell(rat: float, critic: dict, sets: dict) -> dict:
         stat = {"mean": rat, "std": 1.0, "per_seed": []}
         return {
-            "dataset": "hopper-medium-expert", "algo": "edp_td3", "steps": 1000, "episodes": 2, "seeds": 3,
-            "eval_every": 100,
-            "final_episodes": 5, "rat": stat, "oms": stat, "one_sample": {"rat": stat, "oms": stat},
+            "dataset": "hopper-medium-expert", "algo": "edp_td3", "steps": 1000, "seeds": 3,
+            "eval_every": 100, "episodes": 2, "final_episodes": 5,
+            "rat": stat, "oms": stat, "one_sample": {"rat": stat, "oms": stat},
             "agent": {"sampling": critic}, "sampling": paper_s, "config": {"algo": {"sampling": sets}},
             "cost": {"device_kind": "cpu", "wall_s": 60.0, "train_iterations_per_s": 10.0},
         }  # fmt: skip
@@ -343,6 +343,7 @@ def test_report_sets_a_run_trained_with_another_critic_sampler_beside_the_long_r
         "--set algo.sampling.method=dpm_solver_pp_3s --set algo.sampling.spacing=time_quadratic`"
         in section
     )
+    assert "at 15 network evaluations (the paper's: 15)" in section
     rows = [x for x in section.splitlines() if x.startswith("| hopper-medium-expert |")]
     assert [r.split(" | ")[1] for r in rows] == [
         "DPM-Solver-3, time-uniform (the paper's)", "DPM-Solver++ 3S, time-quadratic"

@@ -214,6 +214,8 @@ def test_a_checkpoint_is_saved_with_the_next_chunk_already_dispatched(
 
     def logged(self, step, state, meta):
         at_save.append((step, dispatched[0]))
+        # copied to the host before the dispatch: a device copy made now would wait for the chunk
+        assert all(isinstance(x, np.ndarray) for x in jax.tree.leaves(state))
         save(self, step, state, meta)
 
     monkeypatch.setattr(loop, "_timed_compile", counting)

@@ -840,10 +840,12 @@ def critic_sampler_section(long: Summaries, critic: Summaries) -> list[str]:
         f"--set algo.sampling.{k}={v}"
         for k, v in first["config"]["algo"].get("sampling", {}).items()
     )
+    nfe = sorted({s["agent"]["sampling"].get("nfe") for s in cells.values()})
     lines = [
         "EDP-TD3 trained with another sampler for the critic's target action a' (drawn from "
-        "the target policy at s' for y = r + gamma min(Q1', Q2')(s', a')), at 15 network "
-        "evaluations as the paper's, with the long table's length and protocol, beside the long "
+        "the target policy at s' for y = r + gamma min(Q1', Q2')(s', a')), at "
+        f"{' or '.join(map(str, nfe))} network evaluations (the paper's: {SAMPLER_NFE}), with "
+        "the long table's length and protocol, beside the long "
         "run that trained with the paper's sampler: `python -m mjx_edp.experiments run "
         f"locomotion --only {', '.join(f'{d}__edp_td3' for d in cells)} "
         f"--steps {first['steps']} --episodes {first['episodes']} --final-episodes "
