@@ -47,6 +47,10 @@
 # hopper-medium and -expert side by side, then hopper-medium-expert, 112 s; EDP-TD3 there at 1M
 # steps, 3 runs, 1,729 it/s, 13:15 in all with its deferred evaluation (127 s, load + run): a
 # budget of 900 s with EVAL_RESERVE=220 stopped it at 550k, so give such a cell 1,000 s or more.
+# On one H200's host (2026-12-25), a fresh machine: walker2d-medium-replay 53 s; TD3+BC there at
+# 1M steps, 3 runs, with a budget of 420 s (EVAL_RESERVE=70) stopped at 630k: its evaluations
+# compiled ahead for 153 s beside the training (an empty compilation cache), and the projected
+# end was 24 s past. Give such a cell 500 s or more on a fresh machine.
 # EDP-TD3 and diffusion BC cells of one env train in one program (diffusion BC is EDP-TD3 with
 # eta = 0, traced per run), e.g. ... all 480 100000 halfcheetah-medium edp_td3 diffusion_bc.
 # ALSO_GENERATE (env, names): datasets for a later command, generated in the background.
