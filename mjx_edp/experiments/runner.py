@@ -787,7 +787,8 @@ class _CompileAhead(threading.Thread):
     the training only runs them (`batch.precompile`): each program's shapes come from a run's
     first checkpoint, repeated for the steps it will evaluate. On an accelerator the training
     leaves the host's cores idle; the compiles (tens of seconds each at a 1000-step horizon)
-    then cost nothing. A failure here only logs: the evaluation compiles as it would anyway."""
+    then cost EDP-TD3's training nothing on an H100 (`benchmarks/compile_overlap.py`). A failure
+    here only logs: the evaluation compiles as it would anyway."""
 
     def __init__(self, cfgs: list[RunConfig], final_episodes: int | None, one_sample: bool):
         super().__init__(name="compile-ahead", daemon=True)
