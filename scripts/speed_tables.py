@@ -449,11 +449,14 @@ def fidelity_table(r) -> list[str]:
 
 
 def overlap_table(r) -> list[str]:
+    label = r.get("agent_label", "EDP-TD3")  # results before --agent trained EDP-TD3
+    how = "through the training loop, " if r.get("through_training_loop") else ""
+    program = "EAS-50 evaluation" if label == "EDP-TD3" else "evaluation"
     return [
-        f"EDP-TD3 training, {r['seeds']} runs in one program, {r['chunk']} updates per chunk, "
-        f"timed chunk by chunk: alone (before and after), and while a thread compiles hopper's "
-        f"EAS-50 evaluation of {r['episodes']} episodes (what `--compile-ahead` does beside a "
-        "training); medians over chunks:",
+        f"{label} training, {r['seeds']} runs in one program, "
+        f"{r['chunk']} updates per chunk, {how}timed chunk by chunk: alone (before and after), "
+        f"and while a thread compiles hopper's {program} of {r['episodes']} episodes (what "
+        "`--compile-ahead` does beside a training); medians over chunks:",
         "",
         "| training | steps/s | chunks |",
         "|---|---:|---:|",
@@ -518,6 +521,7 @@ TABLES = (
     ("scaling_{}.json", "Scaling over devices", scaling_table),
     ("sampler_fidelity_{}.json", "Diffusion samplers against exact scores", fidelity_table),
     ("compile_overlap_{}.json", "Training beside a compile", overlap_table),
+    ("compile_overlap_loop_{}.json", "The training loop beside a compile", overlap_table),
     (
         "checkpoint_overlap_{}.json",
         "Training beside its checkpoint saves",
@@ -560,7 +564,8 @@ What each benchmark measures (a script in `benchmarks/`, `--help` for its option
   step spacing, DPM-Solver++ 2M and 3S) is from exact samples of Gaussian mixtures whose score
   is known in closed form, at 5 to 50 network evaluations.
 - `compile_overlap.py`: a training's pace while the evaluation's program compiles beside it, as
-  `--compile-ahead` does, against its pace alone.
+  `--compile-ahead` does, against its pace alone; `--loop` times it through the training loop,
+  with the host's turn between chunks.
 - `checkpoint_overlap.py`: the training loop's time per chunk with a checkpoint saved after every
   chunk and with none, against a loop that saved before dispatching the next chunk (a chunk's
   time plus a save's alone, both measured in the same run).
