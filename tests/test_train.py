@@ -195,12 +195,10 @@ def test_a_checkpoint_is_saved_with_the_next_chunk_already_dispatched(
     dataset, tmp_path, monkeypatch
 ):
     """The device trains on while the host saves: every save but the last finds one more chunk
-    dispatched than its step has run, and the run still ends with every checkpoint. A chunk that
-    neither saves nor evaluates has the next one dispatched before its metrics are written."""
+    dispatched than its step has run, and the run still ends with every checkpoint."""
     from mjx_edp.train import loop
-    from mjx_edp.train.record import RunRecord
 
-    dispatched, at_save, at_write = [0], [], []
+    dispatched, at_save = [0], []
     compile_chunk = loop._timed_compile
 
     def counting(jitted, *args):
@@ -220,15 +218,8 @@ def test_a_checkpoint_is_saved_with_the_next_chunk_already_dispatched(
         assert all(isinstance(x, np.ndarray) for x in jax.tree.leaves(state))
         save(self, step, state, meta)
 
-    write = RunRecord.write
-
-    def written(self, step, row):
-        at_write.append((step, dispatched[0]))
-        write(self, step, row)
-
     monkeypatch.setattr(loop, "_timed_compile", counting)
     monkeypatch.setattr(ck.Checkpointer, "save", logged)
-    monkeypatch.setattr(RunRecord, "write", written)
     # deferred: no evaluation program in the loop, so every compiled call counted is a chunk
     cfg = tiny_config(
         dataset,
@@ -240,19 +231,6 @@ def test_a_checkpoint_is_saved_with_the_next_chunk_already_dispatched(
     assert cfg.resolve().train.chunk == 10
     assert at_save == [(10, 2), (20, 3), (30, 4), (40, 4)]
     assert ck.Checkpointer(run, read_only=True).steps() == [10, 20, 30, 40]
-    # checkpoints every 20 steps: the chunks ending at 10 and 30 save nothing
-    dispatched[0], at_save[:], at_write[:] = 0, [], []
-    cfg = tiny_config(
-        dataset,
-        tmp_path / "run20",
-        train=dict(steps=40, checkpoint_every=20),
-        eval=dict(deferred=True, every=20),
-    )
-    run = train(cfg)
-    assert cfg.resolve().train.chunk == 10
-    assert at_write == [(10, 2), (20, 2), (30, 4), (40, 4)]
-    assert at_save == [(20, 3), (40, 4)]
-    assert ck.Checkpointer(run, read_only=True).steps() == [20, 40]
 
 
 def test_new_runs_get_new_directories(dataset, tmp_path):

@@ -242,9 +242,6 @@ def train_program(
         # while orbax writes the state. The divergence check, any evaluation and the copy of the
         # members' states to the host come before it: on a GPU, orbax's own device-to-host copy
         # made after the dispatch waited for the chunk (`benchmarks/checkpoint_overlap.py`).
-        # A chunk that neither evaluates nor saves dispatches the next one right after that
-        # check, so the device also trains while the host writes the metrics, whose time can
-        # grow while another thread holds the interpreter (the runner's --compile-ahead).
         t = time.perf_counter()
         pending = chunk_fn(ts, data) if step < cfg.train.steps else None
         while pending is not None:
@@ -255,11 +252,6 @@ def train_program(
                 raise _diverged(layout, records, metrics, step)
             ts = new_ts
             step = int(ts.step)
-            evaluates = not deferred and (step % cfg.eval.every == 0 or step == cfg.train.steps)
-            due = step % ckpt_every == 0 or step == cfg.train.steps
-            if not (evaluates or due):
-                t = time.perf_counter()
-                pending = chunk_fn(ts, data)  # not the last chunk: that one is due
             rows = [
                 {
                     _ns("train", k): float(np.mean(v))
@@ -269,20 +261,20 @@ def train_program(
             ]
             for row in rows:
                 row["train/iterations_per_s"] = cfg.train.chunk / dt
-            if evaluates:
+            if not deferred and (step % cfg.eval.every == 0 or step == cfg.train.steps):
                 for row, m in zip(rows, run_eval(step), strict=True):
                     row.update(m)
                 last_score = np.mean([row["eval/normalized_score"] for row in rows])
             for r, row in zip(records, rows, strict=True):
                 r.write(step, row)
-            if evaluates or due:
-                states = (
-                    jax.device_get([layout.member_state(ts, d) for d in range(len(records))])
-                    if due
-                    else []
-                )
-                t = time.perf_counter()
-                pending = chunk_fn(ts, data) if step < cfg.train.steps else None
+            due = step % ckpt_every == 0 or step == cfg.train.steps
+            states = (
+                jax.device_get([layout.member_state(ts, d) for d in range(len(records))])
+                if due
+                else []
+            )
+            t = time.perf_counter()
+            pending = chunk_fn(ts, data) if step < cfg.train.steps else None
             if due:
                 for r, state in zip(records, states, strict=True):
                     r.save(step, state, obs_dim, act_dim)
