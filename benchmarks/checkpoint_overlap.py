@@ -94,9 +94,13 @@ def timed_run(data: Path, root: Path, name: str, seeds: int, chunk: int, chunks:
     ends: list[float] = []
     with SaveLog() as saves:
         run_dir = train(cfg, on_chunk=lambda step: ends.append(time.perf_counter()))
-    info = json.loads((run_dir / "run_info.json").read_text())
-    compile_s = sum(info["sessions"][-1]["compile_s"].values())
-    return np.diff(ends[:-1]), compile_s, saves.seconds, saves.last
+    return np.diff(ends[:-1]), last_compile_s(run_dir), saves.seconds, saves.last
+
+
+def last_compile_s(run_dir: Path) -> float:
+    """The compile seconds the run's last training session recorded (`run_info.json`)."""
+    info = json.loads((Path(run_dir) / "run_info.json").read_text())
+    return sum(info["sessions"][-1]["compile_s"].values())
 
 
 def main(argv=None):

@@ -8,9 +8,9 @@ evaluation's programs in a thread while the runs train, and `--stop-early` proje
 end from its pace. This measures what that thread costs the training: `--agent` updates
 (locomotion shapes, batch 256, `--seeds` runs vmapped, `lax.scan` chunks as in train_step.py)
 are timed chunk by chunk, first alone, then while a thread compiles the agent's evaluation
-program on hopper (MJX physics, 1000-step horizon, `--episodes` episodes; EAS-50 for EDP-TD3:
-the program `--compile-ahead` builds), then alone again. Prints the paces, their ratio and the
-compile's own time; the training's compile is reported apart.
+program on hopper (MJX physics, 1000-step horizon, `--episodes` episodes, the agent's own
+evaluation sampler: the program `--compile-ahead` builds), then alone again. Prints the paces,
+their ratio and the compile's own time; the training's compile is reported apart.
 
 `--loop` times the chunks through the training loop itself (`mjx_edp.train.loop.train`, deferred
 evaluation, a dataset of random transitions with hopper's shapes), with its turn on the host
@@ -22,7 +22,6 @@ compile. A fast agent's chunk (TD3+BC's) is short beside that turn.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -35,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from checkpoint_overlap import random_dataset  # noqa: E402
+from checkpoint_overlap import last_compile_s, random_dataset  # noqa: E402
 from train_step import fake_dataset, prepare_agent  # noqa: E402
 
 from mjx_edp.agents import make_agent  # noqa: E402
@@ -111,7 +110,7 @@ def bare_paces(args, chunk: int) -> tuple[list, list, list, float, float]:
     return before, during, after, res["compile_s"], box["s"]
 
 
-def loop_paces(args, chunk: int) -> tuple[list, list, list, float | None, float]:
+def loop_paces(args, chunk: int) -> tuple[list, list, list, float, float]:
     """The same through `train`: each chunk's pace from the gap between consecutive chunk ends
     (the first chunk, after the compile, is left out)."""
     ends, phases, box = [], [], {}
@@ -142,10 +141,7 @@ def loop_paces(args, chunk: int) -> tuple[list, list, list, float | None, float]
             train(cfg, on_chunk=on_chunk)
         except _Enough:
             pass
-        compile_s = None
-        info = root / "run" / "run_info.json"
-        if info.exists():
-            compile_s = sum(json.loads(info.read_text())["sessions"][-1]["compile_s"].values())
+        compile_s = last_compile_s(root / "run")
     if "thread" in box:
         box["thread"].join()
     if "error" in box:
@@ -167,7 +163,10 @@ def main(argv=None):
     p.add_argument("--chunk", type=int, default=None, help="updates per scan (CPU 10, GPU 1000)")
     p.add_argument("--episodes", type=int, default=10, help="episodes of the compiled evaluation")
     p.add_argument(
-        "--alone-s", type=float, default=None, help="seconds timed alone (CPU 20, GPU 15)"
+        "--alone-s",
+        type=float,
+        default=None,
+        help="bare loop: seconds timed alone before and after (CPU 20, GPU 15)",
     )
     p.add_argument("--loop", action="store_true", help="time the chunks through the training loop")
     p.add_argument("--warm-chunks", type=int, default=20, help="--loop: chunks before the compile")
@@ -187,6 +186,9 @@ def main(argv=None):
     alone = float(np.median(before + after))
     beside = float(np.median(during))
     label = ALGO_LABELS.get(args.agent, args.agent)
+    sampling = make_agent(args.agent).eval_sampling
+    candidates = sampling.num_candidates if sampling is not None else 1
+    program = f"EAS-{candidates} evaluation" if candidates > 1 else "evaluation"
     how = "through the training loop" if args.loop else "a bare chunk loop"
     device, device_line = runinfo.benchmark_device()
     report = {
@@ -194,6 +196,7 @@ def main(argv=None):
         **device,
         "agent": args.agent,
         "agent_label": label,
+        "evaluation_program": program,
         "through_training_loop": args.loop,
         "seeds": args.seeds,
         "chunk": chunk,
@@ -205,11 +208,6 @@ def main(argv=None):
         "ratio_beside_over_alone": beside / alone,
         "chunks": {"before": before, "during": during, "after": after},
     }
-    compile_line = (
-        f"  the training's compile: {train_compile_s:.1f} s"
-        if train_compile_s is not None
-        else "  the training's compile: not recorded"
-    )
     lines = [
         device_line,
         f"{label}, {args.seeds} runs in one program, {chunk} updates per chunk, {how} "
@@ -218,8 +216,9 @@ def main(argv=None):
         f"({len(before) + len(after)} chunks)",
         f"  beside the evaluation's compile: {beside:9.1f} steps/s ({len(during)} chunks)",
         f"  ratio beside / alone: {beside / alone:.2f}",
-        f"  the evaluation's compile ({args.episodes} episodes, hopper): {eval_compile_s:.1f} s",
-        compile_line,
+        f"  the evaluation's compile ({program}, {args.episodes} episodes, hopper): "
+        f"{eval_compile_s:.1f} s",
+        f"  the training's compile: {train_compile_s:.1f} s",
     ]
     runinfo.finish_benchmark(lines, report, args.out)
 

@@ -449,9 +449,10 @@ def fidelity_table(r) -> list[str]:
 
 
 def overlap_table(r) -> list[str]:
-    label = r.get("agent_label", "EDP-TD3")  # results before --agent trained EDP-TD3
+    # results from before --agent trained EDP-TD3 and compiled its EAS-50 evaluation
+    label = r.get("agent_label", "EDP-TD3")
+    program = r.get("evaluation_program", "EAS-50 evaluation")
     how = "through the training loop, " if r.get("through_training_loop") else ""
-    program = "EAS-50 evaluation" if label == "EDP-TD3" else "evaluation"
     return [
         f"{label} training, {r['seeds']} runs in one program, "
         f"{r['chunk']} updates per chunk, {how}timed chunk by chunk: alone (before and after), "
